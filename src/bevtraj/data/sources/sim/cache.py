@@ -61,12 +61,28 @@ def encode_scene(scene: Scene, index: int) -> dict[str, np.ndarray]:
 
 
 class _LazySensors(Mapping[int, SensorFrame]):
-    """Sensor frames read from a shard on access (picklable: holds only the path and keys)."""
+    """Sensor frames read from a shard on first access, then kept with the scene.
+
+    Several windows share a sensor frame, so decoding it once per scene (not once per window) is
+    what makes loading fast. Pickling (DataLoader workers) carries only the path and keys.
+    """
 
     def __init__(self, path: Path, prefix: str, steps: tuple[int, ...], cams: dict[str, np.ndarray] | None):
         self.path, self.prefix, self.steps, self.cams = path, prefix, steps, cams
+        self._frames: dict[int, SensorFrame] = {}
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_frames"] = {}
+        return state
 
     def __getitem__(self, t: int) -> SensorFrame:
+        frame = self._frames.get(t)
+        if frame is None:
+            frame = self._frames[t] = self._read(t)
+        return frame
+
+    def _read(self, t: int) -> SensorFrame:
         if t not in self.steps:
             raise KeyError(t)
         p = self.prefix
