@@ -17,6 +17,17 @@ Switches (paper ablations):
   * ``use_bev``: False = trajectory-only variant: no BEV input, every BEV branch (encoder BDA,
     decoder BDA, deformable attention) is skipped; SGCP's mode queries cross-attend to the scene
     context C instead of BDA tokens.
+
+Training-recipe switches (not in the paper; each measured by ``benchmarks/recipe_ablation.py``,
+documented in docs/training.md; the ``paper`` preset keeps the paper's choice, ``tiny`` the measured
+one):
+  * ``normalize``: agent features and position heads in units of 10 m (:mod:`bevtraj.model.scaling`).
+  * ``decoder.anchor``: ``"none"`` (paper: ITP means are absolute) or ``"goal"``: goals are offsets
+    from the constant-velocity end point and ITP builds each mode on the constant-acceleration path
+    that starts at the target's velocity and reaches that mode's goal (a residual on top).
+  * ``decoder.cumulative``: ITP's per-step outputs are displacements summed over time.
+  * ``decoder.steps_per_token``: ITP / ITR tokens stand for this many steps (paper: 1).
+  * ``loss``: see :class:`LossConfig` (``recipe``, ``shared_winner``, ``goal_loss``).
 """
 
 from __future__ import annotations
@@ -55,6 +66,10 @@ class DecoderConfig:
         sigma_min: Floor of the predicted sigmas (metres).
         rho_max: Bound of |rho|.
         anchor_init_m: SGCP off only: the learnable per-mode anchors start uniform in this radius.
+        anchor: ``"none"`` or ``"goal"`` (see the module docstring).
+        cumulative: ITP per-step outputs are displacements summed over time.
+        steps_per_token: Future steps each ITP / ITR token stands for (paper: 1, a token per step;
+            5 = 2 Hz tokens, 5x fewer decoder tokens; every step is still predicted).
     """
 
     num_heads: int = 8
@@ -72,12 +87,44 @@ class DecoderConfig:
     sigma_min: float = 0.01
     rho_max: float = 0.9
     anchor_init_m: float = 20.0
+    anchor: str = "none"
+    cumulative: bool = False
+    steps_per_token: int = 1
+
+
+ANCHORS: tuple[str, ...] = ("none", "goal")
+LOSS_RECIPES: tuple[str, ...] = ("paper", "wta")
+GOAL_LOSSES: tuple[str, ...] = ("squared", "smooth_l1")
+MODE_TARGETS: tuple[str, ...] = ("posterior", "best")
 
 
 @dataclass
 class LossConfig:
-    """Loss weights (paper Sec. III-C) and the SmoothL1 transition of the displacement loss."""
+    """Loss terms and weights.
 
+    ``recipe="paper"`` is the paper's Sec. III-C (AutoBots multimodal loss with the posterior over
+    modes); ``recipe="wta"`` trains winner-takes-all, as MTR and QCNet do: one winning mode per
+    sample (least ADE + FDE of the means), SmoothL1 on its means, the Gaussian NLL of its sigmas and
+    rho (means detached), and cross-entropy of the mode logits toward it, at every decoder layer.
+    :func:`loss_preset` gives both with their weights (``loss=paper`` / ``loss=wta`` in a config).
+
+    Attributes:
+        recipe: ``"paper"`` or ``"wta"``.
+        shared_winner: wta: one winner, picked on the final layer, for every layer and the goals
+            (False: each layer picks its own, and the goal loss takes the nearest goal).
+        goal_loss: ``"squared"`` (paper: squared L2) or ``"smooth_l1"`` of the goal error.
+        mode_target: paper recipe: the mode probabilities are trained toward the likelihood
+            ``"posterior"`` (paper, KL) or toward the ``"best"`` mode (least ADE + FDE, cross-entropy).
+        goal_weight, disp_weight, dense_weight: Goal, displacement and dense-future weights.
+        multi_weight, nll_weight, kl_weight, entropy_weight, aux_weight: paper recipe.
+        reg_weight, sigma_weight, cls_weight: wta recipe (means, sigmas, mode logits).
+        smooth_l1_beta: SmoothL1 transition (metres) of the displacement, goal and wta terms.
+    """
+
+    recipe: str = "paper"
+    shared_winner: bool = True
+    goal_loss: str = "squared"
+    mode_target: str = "posterior"
     goal_weight: float = 15.0
     disp_weight: float = 5.0
     dense_weight: float = 1.0
@@ -86,7 +133,21 @@ class LossConfig:
     kl_weight: float = 10.0
     entropy_weight: float = 10.0
     aux_weight: float = 100.0
+    reg_weight: float = 1.0
+    sigma_weight: float = 0.1
+    cls_weight: float = 1.0
     smooth_l1_beta: float = 1.0
+
+
+def loss_preset(name: str) -> LossConfig:
+    """``"paper"``: the paper's losses and weights exactly; ``"wta"``: the measured CPU recipe."""
+    if name == "paper":
+        return LossConfig()
+    if name == "wta":
+        return LossConfig(
+            recipe="wta", shared_winner=True, goal_loss="smooth_l1", goal_weight=1.0, disp_weight=1.0
+        )
+    raise ValueError(f"unknown loss preset {name!r} (expected one of {', '.join(LOSS_RECIPES)})")
 
 
 @dataclass
@@ -104,6 +165,7 @@ class ModelConfig:
         bev_size: Cells per side of the BEV map.
         bev_norm_groups: GroupNorm groups of the BEV channel reductions.
         use_bev: False = trajectory-only variant.
+        normalize: Inputs and position heads in units of 10 m (see the module docstring).
         pre_encoder: Pre-Encoder on/off.
         sgcp: SGCP on/off.
         positional_keys: Positional keys in the ITP/ITR deformable attention.
@@ -122,6 +184,7 @@ class ModelConfig:
     bev_size: int = BEV_SIZE
     bev_norm_groups: int = 32
     use_bev: bool = True
+    normalize: bool = False
     pre_encoder: bool = True
     sgcp: bool = True
     positional_keys: bool = True
@@ -154,6 +217,20 @@ def validate_config(cfg: ModelConfig) -> None:
         raise ValueError(
             f"ModelConfig.d_model {cfg.d_model} is not divisible by bev_norm_groups {cfg.bev_norm_groups}"
         )
+    choices = (
+        ("decoder.anchor", cfg.decoder.anchor, ANCHORS),
+        ("loss.recipe", cfg.loss.recipe, LOSS_RECIPES),
+        ("loss.goal_loss", cfg.loss.goal_loss, GOAL_LOSSES),
+        ("loss.mode_target", cfg.loss.mode_target, MODE_TARGETS),
+    )
+    for name, value, allowed in choices:
+        if value not in allowed:
+            raise ValueError(f"ModelConfig.{name} must be one of {allowed}, got {value!r}")
+    spt = cfg.decoder.steps_per_token
+    if spt < 1 or cfg.future_steps % spt:
+        raise ValueError(
+            f"ModelConfig.decoder.steps_per_token must divide future_steps {cfg.future_steps}, got {spt}"
+        )
     if cfg.decoder.num_refine_layers < 0 or cfg.decoder.sgcp_layers < 1:
         raise ValueError("DecoderConfig: num_refine_layers must be >= 0 and sgcp_layers >= 1")
 
@@ -173,6 +250,7 @@ def resolve(cfg: ModelConfig) -> ModelConfig:
         past_steps=cfg.past_steps,
         future_steps=cfg.future_steps,
         use_pre_encoder=cfg.pre_encoder,
+        normalize=cfg.normalize,
         use_bda=cfg.use_bev and cfg.encoder.use_bda,
         bda=enc_bda,
     )

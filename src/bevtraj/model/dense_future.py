@@ -16,11 +16,13 @@ class DenseFuture(nn.Module):
         d_model: Feature size D.
         future_steps: Horizon T.
         dropout: Dropout in the MLPs.
+        scale_m: Metres per unit of the position input and of the predicted x, y, vx, vy (1: raw).
     """
 
-    def __init__(self, d_model: int, future_steps: int, dropout: float = 0.0) -> None:
+    def __init__(self, d_model: int, future_steps: int, dropout: float = 0.0, scale_m: float = 1.0) -> None:
         super().__init__()
         self.future_steps = future_steps
+        self.scale_m = scale_m
         self.pos_mlp = MLP(2, d_model, d_model, num_layers=3)
         self.head = MLP(2 * d_model, d_model, future_steps * 4, num_layers=3, dropout=dropout)
         self.future_mlp = MLP(future_steps * 4, d_model, d_model, num_layers=3, dropout=dropout)
@@ -41,9 +43,11 @@ class DenseFuture(nn.Module):
             predicted offset), vx, vy in the target frame; both zero where ``valid`` is False.
         """
         b, n, _ = feat.shape
-        raw = self.head(torch.cat((feat, self.pos_mlp(position)), -1)).view(b, n, self.future_steps, 4)
+        pos_in = self.pos_mlp(position / self.scale_m)
+        raw = self.head(torch.cat((feat, pos_in), -1)).view(b, n, self.future_steps, 4)
         # The re-encoding sees offsets (translation-free); the output is absolute.
         fused = self.fuse(torch.cat((feat, self.future_mlp(raw.flatten(-2))), -1))
+        raw = raw * self.scale_m
         future = torch.cat((raw[..., :2] + position[:, :, None, :], raw[..., 2:]), -1)
         keep = valid[..., None]
         fused = torch.where(keep, fused, torch.zeros_like(fused))

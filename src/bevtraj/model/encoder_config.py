@@ -68,6 +68,8 @@ class EncoderConfig:
         future_steps: Dense-future horizon T.
         use_pre_encoder: Temporal/social Pre-Encoder on (paper) or off (ablation: PointNet directly
             on the embedded steps).
+        normalize: Agent features enter in units of 10 m and the dense future head predicts in them
+            (:mod:`bevtraj.model.scaling`; set from ``ModelConfig.normalize``).
         pre_encoder_layers: Temporal+social layer pairs.
         pre_encoder_heads: Heads in the Pre-Encoder.
         pre_encoder_ffn_dim: FFN hidden size in the Pre-Encoder.
@@ -88,6 +90,7 @@ class EncoderConfig:
     past_steps: int = PAST_STEPS
     future_steps: int = FUTURE_STEPS
     use_pre_encoder: bool = True
+    normalize: bool = False
     pre_encoder_layers: int = 2
     pre_encoder_heads: int = 8
     pre_encoder_ffn_dim: int = 512

@@ -7,7 +7,8 @@ Conventions shared by every term:
   * samples without any valid future step contribute nothing; every mean divides by the number of
     valid items (clamped to >= 1, so an all-invalid batch gives exact zeros).
 
-Multimodal loss (AutoBots-style, per decoder layer, averaged over ITP + every ITR layer):
+Multimodal loss, ``LossConfig.recipe="paper"`` (AutoBots-style, per decoder layer, averaged over ITP
++ every ITR layer):
   * per-step likelihood: bivariate Gaussian N(mu, Sigma) with Sigma from (sigma_x, sigma_y, rho).
     The authors trained a Laplace on (mu, sigma) and ignored rho; we use the Gaussian because the
     model outputs rho, the entropy term is the Gaussian's, and the evaluation reads the trajectories
@@ -20,6 +21,10 @@ Multimodal loss (AutoBots-style, per decoder layer, averaged over ITP + every IT
     valid steps, so it does not scale with the horizon);
   * aux = per valid sample, min over modes of (ADE + FDE) of the means (ADE over valid steps, FDE at
     the last valid step).
+
+``recipe="wta"``: winner-takes-all (see :func:`wta_terms`); with ``shared_winner`` the winner is
+picked once on the final layer and trains every layer and the goal of the same mode, so mode k is
+one hypothesis from its goal to its refined trajectory.
 """
 
 from __future__ import annotations
@@ -62,16 +67,32 @@ def final_position(future_xy: torch.Tensor, valid: torch.Tensor) -> tuple[torch.
     return torch.where(has[:, None], final, torch.zeros_like(final)), has
 
 
-def goal_loss(goals: torch.Tensor, final: torch.Tensor, has: torch.Tensor) -> torch.Tensor:
-    """Best-of-K squared L2 of the goals to the final GT position, mean over valid samples.
+def goal_loss(
+    goals: torch.Tensor,
+    final: torch.Tensor,
+    has: torch.Tensor,
+    form: str = "squared",
+    index: torch.Tensor | None = None,
+    beta: float = 1.0,
+) -> torch.Tensor:
+    """Goal regression of one goal per sample, mean over valid samples.
 
     Args:
         goals: (B, K, 2) predicted goals.
         final: (B, 2) final GT position.
         has: (B,) bool, sample has a valid future.
+        form: ``"squared"`` (paper: squared L2) or ``"smooth_l1"`` (SmoothL1 per coordinate, summed).
+        index: (B,) the goal to train per sample, or None for the one nearest to ``final`` (paper).
+        beta: SmoothL1 transition (metres).
     """
-    sq = ((goals - final[:, None]) ** 2).sum(-1).min(dim=1).values  # (B,)
-    return torch.where(has, sq, torch.zeros_like(sq)).sum() / _safe_count(has)
+    if index is None:
+        index = (goals.detach() - final[:, None]).norm(dim=-1).argmin(dim=1)
+    picked = goals[torch.arange(goals.shape[0], device=goals.device), index]  # (B, 2)
+    if form == "squared":
+        err = ((picked - final) ** 2).sum(-1)
+    else:
+        err = F.smooth_l1_loss(picked, final, reduction="none", beta=beta).sum(-1)
+    return torch.where(has, err, torch.zeros_like(err)).sum() / _safe_count(has)
 
 
 def displacement_loss(
@@ -134,7 +155,11 @@ def gaussian_entropy(traj: torch.Tensor) -> torch.Tensor:
 
 
 def multimodal_terms(
-    traj: torch.Tensor, logits: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor
+    traj: torch.Tensor,
+    logits: torch.Tensor,
+    gt: torch.Tensor,
+    valid: torch.Tensor,
+    mode_target: str = "posterior",
 ) -> dict[str, torch.Tensor]:
     """Unweighted AutoBots-style terms of one decoder layer (see the module docstring).
 
@@ -143,6 +168,9 @@ def multimodal_terms(
         logits: (B, K) mode logits.
         gt: (B, T, 2) target GT positions.
         valid: (B, T) bool.
+        mode_target: What the ``kl`` term pulls the mode probabilities toward: ``"posterior"``
+            (paper: KL(posterior ‖ prior)) or ``"best"`` (cross-entropy toward the mode with the
+            least ADE + FDE, the mode the metrics reward).
 
     Returns:
         Dict with scalar ``nll``, ``kl``, ``entropy`` and ``aux``.
@@ -162,7 +190,10 @@ def multimodal_terms(
     nll = (post * nll_traj).sum(-1)
     nll = torch.where(has, nll, torch.zeros_like(nll)).sum() / _safe_count(valid)
 
-    kl = (post * (log_post - log_prior)).sum(-1)
+    if mode_target == "best":
+        kl = F.cross_entropy(logits, best_mode(traj, gt, valid), reduction="none")
+    else:
+        kl = (post * (log_post - log_prior)).sum(-1)
     kl = torch.where(has, kl, torch.zeros_like(kl)).sum() / n_samples
 
     steps = valid.sum(-1).to(traj.dtype).clamp(min=1.0)  # (B,)
@@ -171,17 +202,79 @@ def multimodal_terms(
     ent = ent.max(dim=1).values
     entropy = torch.where(has, ent, torch.zeros_like(ent)).sum() / n_samples
 
-    final, _ = final_position(gt, valid)
-    dist = (traj[..., :2] - torch.where(valid[..., None], gt, torch.zeros_like(gt))[:, None]).norm(dim=-1)
-    ade = torch.where(vk, dist, torch.zeros_like(dist)).sum(-1) / steps[:, None]  # (B, K)
-    t = valid.shape[1]
-    step_idx = torch.arange(t, device=valid.device).expand_as(valid)
-    last = torch.where(valid, step_idx, torch.full_like(step_idx, -1)).max(dim=1).values.clamp(min=0)
-    mu_last = traj[..., :2].gather(2, last.view(-1, 1, 1, 1).expand(-1, traj.shape[1], 1, 2)).squeeze(2)
-    fde = (mu_last - final[:, None]).norm(dim=-1)  # (B, K)
+    ade, fde = mode_errors(traj[..., :2], gt, valid)
     best = (ade + fde).min(dim=1).values
     aux = torch.where(has, best, torch.zeros_like(best)).sum() / n_samples
     return {"nll": nll, "kl": kl, "entropy": entropy, "aux": aux}
+
+
+def mode_errors(
+    means: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """ADE (over valid steps) and FDE (at the last valid step) of every mode's means.
+
+    Args:
+        means: (B, K, T, 2) predicted positions.
+        gt: (B, T, 2) ground truth.
+        valid: (B, T) bool.
+
+    Returns:
+        ``(ade, fde)``, each (B, K); zero for samples without a valid step.
+    """
+    vk = valid[:, None, :]
+    steps = valid.sum(-1).to(means.dtype).clamp(min=1.0)
+    final, _ = final_position(gt, valid)
+    dist = (means - torch.where(valid[..., None], gt, torch.zeros_like(gt))[:, None]).norm(dim=-1)
+    ade = torch.where(vk, dist, torch.zeros_like(dist)).sum(-1) / steps[:, None]
+    t = valid.shape[1]
+    step_idx = torch.arange(t, device=valid.device).expand_as(valid)
+    last = torch.where(valid, step_idx, torch.full_like(step_idx, -1)).max(dim=1).values.clamp(min=0)
+    mu_last = means.gather(2, last.view(-1, 1, 1, 1).expand(-1, means.shape[1], 1, 2)).squeeze(2)
+    fde = (mu_last - final[:, None]).norm(dim=-1)
+    has = valid.any(dim=1)[:, None]
+    return torch.where(has, ade, torch.zeros_like(ade)), torch.where(has, fde, torch.zeros_like(fde))
+
+
+def best_mode(traj: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """(B,) index of the mode whose means have the least ADE + FDE (ties: lowest index)."""
+    ade, fde = mode_errors(traj[..., :2].detach(), gt, valid)
+    return (ade + fde).argmin(dim=1)
+
+
+def wta_terms(
+    traj: torch.Tensor,
+    logits: torch.Tensor,
+    gt: torch.Tensor,
+    valid: torch.Tensor,
+    winner: torch.Tensor,
+    beta: float = 1.0,
+) -> dict[str, torch.Tensor]:
+    """Unweighted winner-takes-all terms of one decoder layer.
+
+    * reg: SmoothL1 of the winner's means (per coordinate, summed over x, y), mean over valid steps;
+    * sigma: the winner's per-step Gaussian NLL with its means detached (trains sigma and rho only),
+      mean over valid steps;
+    * cls: cross-entropy of the logits toward the winner, mean over valid samples.
+
+    Args:
+        traj: (B, K, T, 5) predicted GMM per step.
+        logits: (B, K) mode logits.
+        gt: (B, T, 2) target GT positions.
+        valid: (B, T) bool.
+        winner: (B,) the winning mode of each sample.
+        beta: SmoothL1 transition (metres).
+    """
+    has = valid.any(dim=1)
+    gt0 = torch.where(valid[..., None], gt, torch.zeros_like(gt))
+    win = traj[torch.arange(traj.shape[0], device=traj.device), winner]  # (B, T, 5)
+    reg = F.smooth_l1_loss(win[..., :2], gt0, reduction="none", beta=beta).sum(-1)
+    reg = torch.where(valid, reg, torch.zeros_like(reg)).sum() / _safe_count(valid)
+    spread = torch.cat((win[..., :2].detach(), win[..., 2:]), dim=-1)
+    nll = gaussian_nll(spread[:, None], gt0)[:, 0]
+    sigma = torch.where(valid, nll, torch.zeros_like(nll)).sum() / _safe_count(valid)
+    ce = F.cross_entropy(logits, winner, reduction="none")
+    cls = torch.where(has, ce, torch.zeros_like(ce)).sum() / _safe_count(has)
+    return {"reg": reg, "sigma": sigma, "cls": cls}
 
 
 def _require(extras: dict[str, object], key: str) -> object:
@@ -197,23 +290,31 @@ def bevtraj_loss(pred: Prediction, batch: Batch, cfg: LossConfig) -> dict[str, t
         pred: Output of :meth:`BEVTraj.forward` (extras ``layer_trajs``, ``layer_logits``,
             ``dense_future`` and, with SGCP, ``goal_fde``; ``pred.goals`` may be None without SGCP).
         batch: The batch the prediction was made for.
-        cfg: Loss weights.
+        cfg: Loss recipe and weights.
 
     Returns:
-        ``goal``, ``disp``, ``dense``, ``nll``, ``kl``, ``entropy``, ``aux`` (each already multiplied by
-        its weight; the four multimodal terms also by ``multi_weight`` and averaged over layers),
+        ``goal``, ``disp``, ``dense``, the multimodal terms of the recipe (paper: ``nll``, ``kl``,
+        ``entropy``, ``aux``, each multiplied by its weight and ``multi_weight``; wta: ``reg``,
+        ``sigma``, ``cls``, each multiplied by its weight), all averaged over the decoder layers,
         ``multi`` (their sum) and ``total``.
     """
     gt = batch.agents_future[:, 0, :, :2]
     valid = batch.agents_future_valid[:, 0]
     final, has = final_position(gt, valid)
     zero = gt.new_zeros(())
+    trajs = _require(pred.extras, "layer_trajs")
+    logits = _require(pred.extras, "layer_logits")
+    assert isinstance(trajs, list) and isinstance(logits, list) and len(trajs) == len(logits) > 0
+    wta = cfg.recipe == "wta"
+    winner = best_mode(trajs[-1], gt, valid) if wta and cfg.shared_winner else None
 
     out: dict[str, torch.Tensor] = {}
     if pred.goals is not None:
         fde_pred = _require(pred.extras, "goal_fde")
         assert isinstance(fde_pred, torch.Tensor)
-        out["goal"] = cfg.goal_weight * goal_loss(pred.goals, final, has)
+        out["goal"] = cfg.goal_weight * goal_loss(
+            pred.goals, final, has, cfg.goal_loss, winner, cfg.smooth_l1_beta
+        )
         out["disp"] = cfg.disp_weight * displacement_loss(
             fde_pred, pred.goals, final, has, cfg.smooth_l1_beta
         )
@@ -226,21 +327,25 @@ def bevtraj_loss(pred: Prediction, batch: Batch, cfg: LossConfig) -> dict[str, t
     dense_valid = batch.agents_future_valid & batch.agent_mask[:, :, None]
     out["dense"] = cfg.dense_weight * dense_loss(dense, batch.agents_future, dense_valid)
 
-    trajs = _require(pred.extras, "layer_trajs")
-    logits = _require(pred.extras, "layer_logits")
-    assert isinstance(trajs, list) and isinstance(logits, list) and len(trajs) == len(logits) > 0
-    weights = {
-        "nll": cfg.nll_weight,
-        "kl": cfg.kl_weight,
-        "entropy": cfg.entropy_weight,
-        "aux": cfg.aux_weight,
-    }
+    if wta:
+        weights = {"reg": cfg.reg_weight, "sigma": cfg.sigma_weight, "cls": cfg.cls_weight}
+    else:
+        weights = {
+            "nll": cfg.multi_weight * cfg.nll_weight,
+            "kl": cfg.multi_weight * cfg.kl_weight,
+            "entropy": cfg.multi_weight * cfg.entropy_weight,
+            "aux": cfg.multi_weight * cfg.aux_weight,
+        }
     sums = {k: zero for k in weights}
     for traj, logit in zip(trajs, logits, strict=True):
-        terms = multimodal_terms(traj, logit, gt, valid)
+        if wta:
+            win = winner if winner is not None else best_mode(traj, gt, valid)
+            terms = wta_terms(traj, logit, gt, valid, win, cfg.smooth_l1_beta)
+        else:
+            terms = multimodal_terms(traj, logit, gt, valid, cfg.mode_target)
         sums = {k: sums[k] + terms[k] for k in weights}
     for k, w in weights.items():
-        out[k] = cfg.multi_weight * w * sums[k] / len(trajs)
-    out["multi"] = out["nll"] + out["kl"] + out["entropy"] + out["aux"]
+        out[k] = w * sums[k] / len(trajs)
+    out["multi"] = sum((out[k] for k in weights), zero)
     out["total"] = out["goal"] + out["disp"] + out["dense"] + out["multi"]
     return out

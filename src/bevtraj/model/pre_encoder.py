@@ -12,6 +12,7 @@ import torch
 from torch import nn
 
 from bevtraj.model.encoder_config import EncoderConfig
+from bevtraj.model.scaling import agent_feature_scale
 from bevtraj.nn.positional import time_encoding
 
 
@@ -35,6 +36,9 @@ class PreEncoder(nn.Module):
         d = cfg.d_model
         self.use_attention = cfg.use_pre_encoder
         self.embed = nn.Linear(cfg.num_agent_features, d)
+        scale = agent_feature_scale(cfg.num_agent_features) if cfg.normalize else None
+        self.input_scale: torch.Tensor | None
+        self.register_buffer("input_scale", scale, persistent=False)
         self.register_buffer("time_pe", time_encoding(cfg.past_steps, d), persistent=False)
         self.time_pe: torch.Tensor
         num = cfg.pre_encoder_layers if cfg.use_pre_encoder else 0
@@ -59,6 +63,8 @@ class PreEncoder(nn.Module):
         """
         b, n, t, _ = agents_past.shape
         feats = agents_past * step_valid[..., None].to(agents_past.dtype)  # padded values never matter
+        if self.input_scale is not None:
+            feats = feats * self.input_scale.to(feats.dtype)
         x = self.embed(feats)
         x = torch.where(step_valid[..., None], x, torch.zeros_like(x))
         for temporal, social in zip(self.temporal, self.social, strict=True):

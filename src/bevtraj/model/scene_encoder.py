@@ -22,6 +22,7 @@ from bevtraj.model.dense_future import DenseFuture
 from bevtraj.model.encoder_config import EncoderConfig
 from bevtraj.model.pointnet import PointNetEncoder
 from bevtraj.model.pre_encoder import PreEncoder
+from bevtraj.model.scaling import output_scale
 from bevtraj.nn.local_attention import LocalSelfAttention
 from bevtraj.nn.mlp import MLP
 from bevtraj.nn.positional import sine_embedding
@@ -98,7 +99,9 @@ class SceneContextEncoder(nn.Module):
         self.pointnet = PointNetEncoder(cfg.d_model, cfg.pointnet_layers)
         self.bda = BEVDeformableAggregation(cfg.bda) if cfg.use_bda else None
         self.layers = nn.ModuleList(LocalEncoderLayer(cfg) for _ in range(cfg.local_layers))
-        self.dense_future = DenseFuture(cfg.d_model, cfg.future_steps, cfg.dropout)
+        self.dense_future = DenseFuture(
+            cfg.d_model, cfg.future_steps, cfg.dropout, scale_m=output_scale(cfg.normalize)
+        )
 
     def validate(self, batch: Batch, bev: torch.Tensor | None) -> None:
         """Raise ValueError naming the first input tensor with a wrong shape, dtype or non-finite value."""

@@ -16,7 +16,9 @@ from dataclasses import dataclass, field
 import torch
 from torch import nn
 
+from bevtraj.conventions import DT
 from bevtraj.model.config import ModelConfig
+from bevtraj.model.decoder.anchor import constant_velocity_end, current_velocity
 from bevtraj.model.decoder.itp import InitialTrajectoryPrediction, StageOutput
 from bevtraj.model.decoder.itr import RefinementLayer
 from bevtraj.model.decoder.sgcp import HistoryEmbedding, SGCPOutput, SparseGoalProposal
@@ -35,7 +37,8 @@ class DecoderOutput:
         references: (B, K, 2) the ITP reference points (goals or anchors), target frame.
         sgcp: The SGCP output (BDA token positions / sampling locations), or None.
         itp_locations: (B, K, heads, points, 2) ego metres, or None without BEV.
-        itr_locations: Per ITR layer (B, K, T, heads, points, 2) ego metres (empty without BEV).
+        itr_locations: Per ITR layer (B, K, T', heads, points, 2) ego metres (empty without BEV;
+            T' = T / steps_per_token).
     """
 
     trajs: list[torch.Tensor]
@@ -59,6 +62,8 @@ class IterativeDeformableDecoder(nn.Module):
         super().__init__()
         d, k = cfg.d_model, cfg.num_modes
         self.use_sgcp = cfg.sgcp
+        self.anchored = cfg.decoder.anchor == "goal"
+        self.future_steps = cfg.future_steps
         if cfg.sgcp:
             self.sgcp = SparseGoalProposal(cfg)
         else:
@@ -69,7 +74,8 @@ class IterativeDeformableDecoder(nn.Module):
             self.anchors = nn.Parameter(torch.empty(k, 2).uniform_(-1.0, 1.0) * cfg.decoder.anchor_init_m)
         self.itp = InitialTrajectoryPrediction(cfg)
         self.time_pe: torch.Tensor
-        self.register_buffer("time_pe", time_encoding(cfg.future_steps, d), persistent=False)
+        tokens = cfg.future_steps // cfg.decoder.steps_per_token
+        self.register_buffer("time_pe", time_encoding(tokens, d), persistent=False)
         self.itr = nn.ModuleList(RefinementLayer(cfg) for _ in range(cfg.decoder.num_refine_layers))
 
     def forward(
@@ -95,6 +101,7 @@ class IterativeDeformableDecoder(nn.Module):
             :class:`DecoderOutput`.
         """
         b = target_past.shape[0]
+        velocity = current_velocity(target_past)
         sgcp_out: SGCPOutput | None = None
         goals = goal_fde = None
         if self.use_sgcp:
@@ -105,8 +112,10 @@ class IterativeDeformableDecoder(nn.Module):
             h, _ = self.history(target_past, target_valid, target_to_ego)
             query = self.seeds.unsqueeze(0) + self.query_proj(h)[:, None]
             references = self.anchors.unsqueeze(0).expand(b, -1, -1)
+            if self.anchored:  # anchors as offsets from the constant-velocity end point
+                references = references + constant_velocity_end(velocity, self.future_steps, DT)
 
-        stage: StageOutput = self.itp(query, references, context, context_mask, bev, target_to_ego)
+        stage: StageOutput = self.itp(query, references, context, context_mask, bev, target_to_ego, velocity)
         trajs, logits = [stage.traj], [stage.logits]
         itp_locations = stage.locations
         itr_locations: list[torch.Tensor] = []

@@ -2,8 +2,13 @@
 
 Content queries Q_c cross-attend to the scene context C (agent key-padding mask applied), then
 deformably attend into the decoder BEV around the (detached) goals moved to the ego frame; the sine
-PE of the goals is the positional query. A temporal bottleneck expands D -> T x d_b -> D per step,
-giving (B, K, T, D), and a per-step GMM head predicts the initial trajectories and mode logits.
+PE of the goals is the positional query. A temporal bottleneck expands D -> T' x d_b -> D per token,
+giving (B, K, T', D) with T' = T / ``decoder.steps_per_token`` (paper: T' = T, one token per step),
+and the GMM head predicts the initial trajectories (every step) and mode logits.
+
+With ``decoder.anchor="goal"`` the means are a residual on the constant-acceleration path from the
+target's velocity to each mode's goal (so mode k reaches for goal k); with ``decoder.cumulative``
+the per-step outputs are velocities (units of 10 m/s with ``normalize``) integrated over time.
 """
 
 from __future__ import annotations
@@ -13,9 +18,12 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from bevtraj.conventions import DT
 from bevtraj.geometry import se2_apply
 from bevtraj.model.config import ModelConfig
+from bevtraj.model.decoder.anchor import constant_acceleration_path
 from bevtraj.model.decoder.gmm_head import GMMHead
+from bevtraj.model.scaling import output_scale
 from bevtraj.nn.deformable_attention import DeformableAttention
 from bevtraj.nn.mlp import MLP
 from bevtraj.nn.positional import sine_embedding
@@ -26,11 +34,11 @@ class StageOutput:
     """Output of one decoder stage (ITP or one ITR layer).
 
     Attributes:
-        embedding: (B, K, T, D) per-step mode embeddings.
+        embedding: (B, K, T', D) per-token mode embeddings (T' = T / steps_per_token).
         traj: (B, K, T, 5) mu_x, mu_y, sigma_x, sigma_y, rho (target frame).
         logits: (B, K) mode logits.
         locations: Deformable sampling locations in ego metres: (B, K, heads, points, 2) for ITP,
-            (B, K, T, heads, points, 2) for ITR; None without BEV.
+            (B, K, T', heads, points, 2) for ITR; None without BEV.
     """
 
     embedding: torch.Tensor
@@ -53,6 +61,7 @@ class InitialTrajectoryPrediction(nn.Module):
         self.range_m = cfg.bev_range_m
         self.pe_temperature = dec.pe_temperature
         self.future_steps = cfg.future_steps
+        self.tokens = cfg.future_steps // dec.steps_per_token
         self.bottleneck_dim = dec.bottleneck_dim
         self.pos_mlp = MLP(d, d, d)
         self.ctx_attn = nn.MultiheadAttention(d, dec.num_heads, dropout=dec.dropout, batch_first=True)
@@ -70,9 +79,20 @@ class InitialTrajectoryPrediction(nn.Module):
             self.norm2 = nn.LayerNorm(d)
         self.ffn = MLP(d, dec.ffn_dim, d, dropout=dec.dropout)
         self.drop = nn.Dropout(dec.dropout)
-        self.expand = nn.Sequential(nn.Linear(d, cfg.future_steps * dec.bottleneck_dim), nn.GELU())
+        self.expand = nn.Sequential(nn.Linear(d, self.tokens * dec.bottleneck_dim), nn.GELU())
         self.lift = nn.Sequential(nn.Linear(dec.bottleneck_dim, d), nn.GELU())
-        self.head = GMMHead(d, cfg.future_steps, dec.cls_step_dim, dec.sigma_min, dec.rho_max)
+        self.anchored = dec.anchor == "goal"
+        scale = output_scale(cfg.normalize) * (DT if dec.cumulative else 1.0)
+        self.head = GMMHead(
+            d,
+            cfg.future_steps,
+            dec.cls_step_dim,
+            dec.sigma_min,
+            dec.rho_max,
+            scale,
+            dec.cumulative,
+            dec.steps_per_token,
+        )
 
     def forward(
         self,
@@ -82,6 +102,7 @@ class InitialTrajectoryPrediction(nn.Module):
         context_mask: torch.Tensor,
         bev: torch.Tensor | None,
         target_to_ego: torch.Tensor,
+        velocity: torch.Tensor | None = None,
     ) -> StageOutput:
         """Initial trajectories from the content queries and goals.
 
@@ -92,9 +113,10 @@ class InitialTrajectoryPrediction(nn.Module):
             context_mask: (B, N) bool, True = valid agent.
             bev: (B, D, H, W) decoder BEV value map, or None.
             target_to_ego: (B, 3) poses.
+            velocity: (B, 2) target-frame velocity at "now" (needed with ``anchor="goal"``).
 
         Returns:
-            :class:`StageOutput` with embedding (B, K, T, D).
+            :class:`StageOutput` with embedding (B, K, T', D).
         """
         b, k, _ = query.shape
         pos = self.pos_mlp(sine_embedding(goals, query.shape[-1], self.pe_temperature, self.range_m))
@@ -108,7 +130,12 @@ class InitialTrajectoryPrediction(nn.Module):
             x = self.norm2(x + self.drop(out.output))
             locations = out.locations
         x = self.norm3(x + self.drop(self.ffn(x)))
-        steps = self.expand(x).view(b, k, self.future_steps, self.bottleneck_dim)
-        emb = self.lift(steps)  # (B, K, T, D)
-        traj, logits = self.head(emb)
+        steps = self.expand(x).view(b, k, self.tokens, self.bottleneck_dim)
+        emb = self.lift(steps)  # (B, K, T', D)
+        base = None
+        if self.anchored:
+            if velocity is None:
+                raise ValueError("ITP: velocity is required with decoder.anchor='goal'")
+            base = constant_acceleration_path(goals, velocity, self.future_steps, DT)
+        traj, logits = self.head(emb, base=base)
         return StageOutput(emb, traj, logits, locations)

@@ -4,7 +4,9 @@ Per layer, on the (B, K, T, D) embedding with the previous layer's means (detach
 temporal self-attention over T, mode self-attention over K, cross-attention to the scene context C
 (agent key-padding mask), per-step deformable attention into the decoder BEV referenced at the
 current trajectory (ego frame), FFN; then residual (dx, dy) on the previous means plus fresh
-sigma / rho and mode logits. Post-norm residual blocks throughout.
+sigma / rho and mode logits. Post-norm residual blocks throughout. With ``decoder.steps_per_token``
+s > 1 each token stands for s consecutive steps and is placed (positional query, deformable
+reference) at the previous mean of its last step.
 """
 
 from __future__ import annotations
@@ -52,7 +54,15 @@ class RefinementLayer(nn.Module):
             self.norm_d = nn.LayerNorm(d)
         self.ffn = MLP(d, dec.ffn_dim, d, dropout=dec.dropout)
         self.drop = nn.Dropout(dec.dropout)
-        self.head = GMMHead(d, cfg.future_steps, dec.cls_step_dim, dec.sigma_min, dec.rho_max)
+        self.steps_per_token = dec.steps_per_token
+        self.head = GMMHead(
+            d,
+            cfg.future_steps,
+            dec.cls_step_dim,
+            dec.sigma_min,
+            dec.rho_max,
+            steps_per_token=dec.steps_per_token,
+        )
 
     def forward(
         self,
@@ -66,7 +76,7 @@ class RefinementLayer(nn.Module):
         """Refine.
 
         Args:
-            x: (B, K, T, D) embedding of the previous stage.
+            x: (B, K, T', D) embedding of the previous stage (T' = T / steps_per_token).
             mu_prev: (B, K, T, 2) previous means, target frame (detached by the caller).
             context: (B, N, D) scene context C.
             context_mask: (B, N) bool, True = valid agent.
@@ -74,10 +84,12 @@ class RefinementLayer(nn.Module):
             target_to_ego: (B, 3) poses.
 
         Returns:
-            :class:`StageOutput`; locations (B, K, T, heads, points, 2).
+            :class:`StageOutput`; locations (B, K, T', heads, points, 2).
         """
         b, k, t, d = x.shape
-        pos = self.pos_mlp(sine_embedding(mu_prev, d, self.pe_temperature, self.range_m))
+        s = self.steps_per_token
+        token_xy = mu_prev[:, :, s - 1 :: s]  # (B, K, T', 2): each token's last step
+        pos = self.pos_mlp(sine_embedding(token_xy, d, self.pe_temperature, self.range_m))
 
         # Temporal self-attention: the T steps of each mode are the tokens.
         xt, pt = x.reshape(b * k, t, d), pos.reshape(b * k, t, d)
@@ -99,7 +111,7 @@ class RefinementLayer(nn.Module):
         if self.use_bev:
             if bev is None:
                 raise ValueError("ITR: bev is required when use_bev is True")
-            ref = se2_apply(target_to_ego, mu_prev.reshape(b, k * t, 2))
+            ref = se2_apply(target_to_ego, token_xy.reshape(b, k * t, 2))
             out = self.deform(xc, ref, bev, query_pos=pc)
             xc = self.norm_d(xc + self.drop(out.output))
             locations = out.locations.view(b, k, t, *out.locations.shape[2:])

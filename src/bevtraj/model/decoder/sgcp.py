@@ -18,14 +18,15 @@ from dataclasses import dataclass, field
 import torch
 from torch import nn
 
-from bevtraj.conventions import AgentFeature
+from bevtraj.conventions import DT, AgentFeature
 from bevtraj.geometry import se2_apply, se2_apply_inverse, se2_rotate
 from bevtraj.model.bda import BEVDeformableAggregation
 from bevtraj.model.config import ModelConfig
+from bevtraj.model.decoder.anchor import constant_velocity_end, current_velocity
+from bevtraj.model.scaling import MOTION_SCALE_M, output_scale
 from bevtraj.nn.mlp import MLP
 from bevtraj.nn.positional import sine_embedding
 
-_POS_SCALE_M = 10.0  # history positions / velocities enter the MLPs in units of 10 m (10 m/s)
 _GEOMETRIC = (AgentFeature.X, AgentFeature.Y, AgentFeature.SIN_HEADING, AgentFeature.COS_HEADING,
               AgentFeature.VX, AgentFeature.VY)  # fmt: skip
 _INVARIANT = (AgentFeature.LENGTH, AgentFeature.WIDTH, AgentFeature.HEIGHT, AgentFeature.TYPE_VEHICLE,
@@ -63,7 +64,7 @@ def target_state_features(
     sc_e = cs_e.flip(-1)
 
     def pack(p: torch.Tensor, h: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-        feats = torch.cat((p / _POS_SCALE_M, h, v / _POS_SCALE_M, inv, valid.to(p.dtype)), dim=-1)
+        feats = torch.cat((p / MOTION_SCALE_M, h, v / MOTION_SCALE_M, inv, valid.to(p.dtype)), dim=-1)
         return torch.where(valid, feats, torch.zeros_like(feats))
 
     return pack(xy, sc, vel), pack(xy_e, sc_e, vel_e)
@@ -202,6 +203,9 @@ class SparseGoalProposal(nn.Module):
             SGCPBlock(d, dec.num_heads, dec.ffn_dim, dec.dropout) for _ in range(dec.sgcp_layers)
         )
         self.goal_head = MLP(d, d, 2, num_layers=2, activation=nn.ReLU)
+        self.goal_scale = output_scale(cfg.normalize)
+        self.anchored = dec.anchor == "goal"
+        self.future_steps = cfg.future_steps
         self.fde_head = MLP(d, d, 1, num_layers=2, activation=nn.ReLU)
 
     def forward(
@@ -248,6 +252,8 @@ class SparseGoalProposal(nn.Module):
             keys, values, padding = context, context, ~context_mask
         for block in self.blocks:
             q = block(q, keys, values, padding)
-        goals = self.goal_head(q)
+        goals = self.goal_head(q) * self.goal_scale
+        if self.anchored:  # goals as offsets from the constant-velocity end point
+            goals = goals + constant_velocity_end(current_velocity(target_past), self.future_steps, DT)
         fde = self.fde_head(q).squeeze(-1)
         return SGCPOutput(q, goals, fde, positions, refs_ego, locations)

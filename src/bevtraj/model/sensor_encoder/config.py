@@ -10,10 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from bevtraj.conventions import BEV_RANGE_M, BEV_SIZE
+from bevtraj.conventions import BEV_RANGE_M, BEV_SIZE, BEVClass
 from bevtraj.geometry import BEVGrid
 
-MODES: tuple[str, ...] = ("fused", "lidar", "camera", "precomputed")
+MODES: tuple[str, ...] = ("fused", "lidar", "camera", "precomputed", "labels")
 
 
 @dataclass
@@ -115,7 +115,9 @@ class SensorEncoderConfig:
     """The whole sensor encoder.
 
     Attributes:
-        mode: ``fused`` (cameras + LiDAR), ``lidar``, ``camera`` or ``precomputed`` (``batch.bev_features``).
+        mode: ``fused`` (cameras + LiDAR), ``lidar``, ``camera``, ``precomputed`` (``batch.bev_features``)
+            or ``labels`` (the ground-truth label raster ``batch.bev_labels`` as the BEV: an upper
+            bound on what a perfect map-segmentation encoder could give; ``len(BEVClass)`` channels).
         bev_range_m: Half extent R of the BEV grid (metres).
         bev_size: BEV cells per side (H = W).
         out_channels: C_bev of the output B; must equal ``sum(neck_upsample_channels)``.
@@ -147,6 +149,16 @@ class SensorEncoderConfig:
         """The output BEV grid."""
         return BEVGrid(self.bev_range_m, self.bev_size)
 
+    @property
+    def bev_channels(self) -> int:
+        """Channels of the BEV this encoder hands to the model."""
+        return len(BEVClass) if self.mode == "labels" else self.out_channels
+
+    @property
+    def reads_sensors(self) -> bool:
+        """Whether the encoder needs LiDAR / camera inputs in the batch."""
+        return self.mode in ("fused", "lidar", "camera")
+
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first inconsistent field."""
         if self.mode not in MODES:
@@ -154,7 +166,7 @@ class SensorEncoderConfig:
         BEVGrid(self.bev_range_m, self.bev_size)
         if self.out_channels < 1:
             raise ValueError(f"SensorEncoderConfig.out_channels must be >= 1, got {self.out_channels}")
-        if self.mode == "precomputed":
+        if not self.reads_sensors:
             return
         _check_stages("neck", self.neck_channels, self.neck_layers, self.neck_strides)
         if len(self.neck_upsample_channels) != len(self.neck_channels):

@@ -3,7 +3,9 @@
 Modes:
   * ``fused``: camera BEV and LiDAR BEV, concatenated and fused by a conv, then the BEV neck;
   * ``lidar`` / ``camera``: one branch, then the same fuser conv and neck;
-  * ``precomputed``: returns ``batch.bev_features`` (e.g. from the real BEVFusion), checked for shape.
+  * ``precomputed``: returns ``batch.bev_features`` (e.g. from the real BEVFusion), checked for shape;
+  * ``labels``: returns the ground-truth label raster ``batch.bev_labels`` as floats, area-resampled
+    to the BEV grid (the upper bound of a perfect map-segmentation encoder).
 
 Missing data (documented, tested): a camera with ``camera_valid`` False never reaches the image
 network and adds nothing to the camera BEV (its calibration may be zeros); the other cameras'
@@ -16,6 +18,7 @@ from __future__ import annotations
 from typing import Any
 
 import torch
+import torch.nn.functional as F
 from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
@@ -45,7 +48,7 @@ class SensorEncoder(nn.Module):
         self.cfg = cfg
         self.mode = cfg.mode
         self.grid = cfg.grid
-        self.out_channels = cfg.out_channels
+        self.out_channels = cfg.bev_channels
         self.uses_lidar = cfg.mode in ("fused", "lidar")
         self.uses_camera = cfg.mode in ("fused", "camera")
         self.lidar: LidarBEV | None = LidarBEV(cfg.lidar, self.grid) if self.uses_lidar else None
@@ -56,7 +59,7 @@ class SensorEncoder(nn.Module):
             self.camera = CameraBEV(cfg.camera, self.grid)
         self.fuser: ConvFuser | None = None
         self.neck: SecondFPN | None = None
-        if cfg.mode != "precomputed":
+        if cfg.reads_sensors:
             in_ch = ([self.camera.out_channels] if self.camera else []) + (
                 [self.lidar.out_channels] if self.lidar else []
             )
@@ -122,6 +125,8 @@ class SensorEncoder(nn.Module):
     def forward(self, batch: Batch) -> torch.Tensor:
         if self.mode == "precomputed":
             return self._precomputed(batch)
+        if self.mode == "labels":
+            return self._labels(batch)
         assert self.fuser is not None and self.neck is not None
         maps = ([self.camera_bev(batch)] if self.uses_camera else []) + (
             [self.lidar_bev(batch)] if self.uses_lidar else []
@@ -141,6 +146,20 @@ class SensorEncoder(nn.Module):
         if not bool(torch.isfinite(feats).all()):
             raise ValueError("batch.bev_features has NaN or inf")
         return feats.float()
+
+    def _labels(self, batch: Batch) -> torch.Tensor:
+        labels = batch.bev_labels
+        if labels is None:
+            raise ValueError("batch.bev_labels is None, but sensor encoder mode 'labels' reads it")
+        if labels.dim() != 4 or labels.shape[1] != self.out_channels:
+            raise ValueError(
+                f"batch.bev_labels must be (B, {self.out_channels}, H, W), got {tuple(labels.shape)}"
+            )
+        bev = labels.float()
+        size = self.grid.size
+        if bev.shape[-2:] != (size, size):  # same extent, other resolution: average the cells
+            bev = F.adaptive_avg_pool2d(bev, size)
+        return bev
 
 
 def build_sensor_encoder(cfg: SensorEncoderConfig | DictConfig | dict[str, Any]) -> SensorEncoder:
