@@ -1,6 +1,8 @@
-"""Baseline predictors (constant velocity, CTRV) behind the :class:`bevtraj.prediction.Predictor` protocol."""
+"""Baseline predictors behind the :class:`bevtraj.prediction.Predictor` protocol: constant velocity
+and CTRV (no learning), and the plain MLP (trained like BEVTraj, :mod:`bevtraj.baselines.mlp`)."""
 
 from bevtraj.baselines.constant_velocity import DEFAULT_SIGMA_M, ConstantVelocity
 from bevtraj.baselines.ctrv import CTRV
+from bevtraj.baselines.mlp import MLPBaseline, MLPConfig
 
-__all__ = ["CTRV", "DEFAULT_SIGMA_M", "ConstantVelocity"]
+__all__ = ["CTRV", "DEFAULT_SIGMA_M", "ConstantVelocity", "MLPBaseline", "MLPConfig"]
