@@ -1,8 +1,11 @@
 """Experiment configuration: structured OmegaConf configs, YAML files and ``key=value`` overrides.
 
-A config file is YAML with the sections of :class:`ExperimentConfig` (``preset``, ``model``,
-``sensor``, ``data``, ``optim``, ``train``), each optional. ``preset`` ("tiny" | "paper") picks the
-base model and sensor-encoder sizes; the file and then the command-line overrides are merged on top.
+A config file is YAML with the sections of :class:`ExperimentConfig` (``preset``, ``architecture``,
+``loss``, ``model``, ``sensor``, ``mlp``, ``data``, ``optim``, ``train``), each optional. ``preset``
+("tiny" | "paper") picks the base model and sensor-encoder sizes and ``loss`` ("paper" | "wta") the
+base loss recipe (default: the preset's own); the file and then the command-line overrides are merged
+on top, so an explicit ``model.loss.*`` value always wins over the recipe it starts from.
+``architecture`` is ``bevtraj`` or ``mlp`` (the plain MLP baseline, :mod:`bevtraj.baselines.mlp`).
 A file may start from another one with ``extends: NAME_OR_PATH`` (packaged names: ``tiny``,
 ``paper``, ``nuscenes``, ``av2``, ``demo``). Every key and type is checked against the dataclasses
 before anything is built, so a typo is a one-line :class:`ConfigError`, never a crash mid-training.
@@ -20,13 +23,15 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from bevtraj.baselines.mlp import MLPConfig
 from bevtraj.conventions import MAX_AGENTS
-from bevtraj.model.config import ModelConfig, model_preset, resolve
+from bevtraj.model.config import LOSS_RECIPES, ModelConfig, loss_preset, model_preset, resolve
 from bevtraj.model.sensor_encoder.config import SensorEncoderConfig, sensor_encoder_preset
 from bevtraj.train.checkpoint import atomic_write_text
 from bevtraj.train.schedule import OptimConfig
 
 PRESETS: tuple[str, ...] = ("tiny", "paper")
+ARCHITECTURES: tuple[str, ...] = ("bevtraj", "mlp")
 ROOT_REQUIRED: tuple[str, ...] = ("nuscenes", "av2", "scenarionet")
 """Sources whose data lives in a user folder (``data.root`` must be set)."""
 CONFIG_FILE = "config.yaml"
@@ -94,6 +99,8 @@ class TrainConfig:
         checkpoint_every_n_steps: Also refresh ``last.ckpt`` every n optimizer steps (0: only at
             validation and at the end).
         log_every_n_steps: Logging period.
+        diagnostics_every_n_steps: Log the gradient norm of every loss term alone every this many
+            optimizer steps (one extra backward per term; 0 = off).
         progress_bar: Show the progress bar.
         deterministic: ``torch.use_deterministic_algorithms`` (slower on GPU).
         limit_train_batches: Fraction (<= 1.0) or count (> 1) of training batches per epoch.
@@ -103,6 +110,9 @@ class TrainConfig:
         name: Run folder name under ``out_dir`` (checkpoints/, tensorboard/, csv/ inside).
         sensor_init: A ``bevtraj pretrain`` checkpoint whose weights initialise the sensor encoder
             (as the paper starts from a map-segmentation checkpoint); ignored when resuming.
+        freeze_sensor: Keep the sensor encoder fixed (eval mode, no gradients) and compute each
+            sensor frame's BEV once (:mod:`bevtraj.train.bev_cache`); needs ``sensor_init``.
+        sensor_cache_frames: Frames the frozen-BEV cache keeps in memory.
         resume: Checkpoint to resume from, or ``last`` (the run folder's last.ckpt; a fresh
             start when there is none).
     """
@@ -122,6 +132,7 @@ class TrainConfig:
     val_every_n_epochs: int = 1
     checkpoint_every_n_steps: int = 0
     log_every_n_steps: int = 10
+    diagnostics_every_n_steps: int = 0
     progress_bar: bool = True
     deterministic: bool = False
     limit_train_batches: float = 1.0
@@ -131,6 +142,8 @@ class TrainConfig:
     name: str = "bevtraj"
     resume: str | None = None
     sensor_init: str | None = None
+    freeze_sensor: bool = False
+    sensor_cache_frames: int = 4096
 
 
 @dataclass
@@ -138,11 +151,24 @@ class ExperimentConfig:
     """Everything a training run needs; saved, resolved, beside every checkpoint."""
 
     preset: str = "tiny"
+    architecture: str = "bevtraj"
+    loss: str | None = None
     model: ModelConfig = field(default_factory=lambda: model_preset("tiny"))
     sensor: SensorEncoderConfig = field(default_factory=lambda: sensor_encoder_preset("tiny"))
+    mlp: MLPConfig = field(default_factory=MLPConfig)
     data: DataConfig = field(default_factory=DataConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+
+    @property
+    def uses_sensors(self) -> bool:
+        """Whether the model reads LiDAR / cameras (so the data must load them)."""
+        return bool(
+            self.architecture == "bevtraj"
+            and self.data.sensors
+            and self.model.use_bev
+            and self.sensor.reads_sensors
+        )
 
     def run_dir(self) -> Path:
         return Path(self.train.out_dir) / self.train.name
@@ -239,11 +265,8 @@ def load_config(source: str | Path | None = None, overrides: Sequence[str] = ())
     file_cfg = OmegaConf.create({}) if source is None else _read_yaml(config_path(source))
     cli_cfg = _parse_overrides(overrides)
     preset = cli_cfg.get("preset", file_cfg.get("preset", "tiny"))
-    if preset not in PRESETS:
-        raise ConfigError(f"config {where}: preset must be one of {', '.join(PRESETS)}, got {preset!r}")
-    base = OmegaConf.structured(
-        ExperimentConfig(preset=preset, model=model_preset(preset), sensor=sensor_encoder_preset(preset))
-    )
+    loss = cli_cfg.get("loss", file_cfg.get("loss", None))
+    base = OmegaConf.structured(_base(preset, loss, where))
     for label, layer in ((where, file_cfg), ("command line", cli_cfg)):
         try:
             base = OmegaConf.merge(base, layer)
@@ -257,12 +280,30 @@ def load_config(source: str | Path | None = None, overrides: Sequence[str] = ())
     return finalize(cfg, where)
 
 
+def _base(preset: Any, loss: Any, where: str) -> ExperimentConfig:
+    """The defaults a config file and its overrides are merged onto: preset sizes, loss recipe."""
+    if preset not in PRESETS:
+        raise ConfigError(f"config {where}: preset must be one of {', '.join(PRESETS)}, got {preset!r}")
+    if loss is not None and loss not in LOSS_RECIPES:
+        raise ConfigError(f"config {where}: loss must be one of {', '.join(LOSS_RECIPES)}, got {loss!r}")
+    model = model_preset(preset)
+    if loss is not None:
+        model.loss = loss_preset(loss)
+    return ExperimentConfig(preset=preset, loss=loss, model=model, sensor=sensor_encoder_preset(preset))
+
+
 def finalize(cfg: ExperimentConfig, where: str = "config") -> ExperimentConfig:
     """Derive the dependent values and check the ranges; returns ``cfg`` (modified in place)."""
-    cfg.model.bev_channels = int(cfg.sensor.out_channels)
+    cfg.model.bev_channels = int(cfg.sensor.bev_channels)
+    if cfg.architecture not in ARCHITECTURES:
+        raise ConfigError(
+            f"config {where}: architecture must be one of {', '.join(ARCHITECTURES)}, "
+            f"got {cfg.architecture!r}"
+        )
     try:
         cfg.model = resolve(cfg.model)
         cfg.sensor.validate()
+        cfg.mlp.validate()
     except ValueError as err:
         raise ConfigError(f"config {where}: {err}") from err
     checks: list[tuple[bool, str]] = [
@@ -283,6 +324,7 @@ def finalize(cfg: ExperimentConfig, where: str = "config") -> ExperimentConfig:
         (cfg.train.num_nodes >= 1, "train.num_nodes must be >= 1"),
         (cfg.train.accumulate_grad_batches >= 1, "train.accumulate_grad_batches must be >= 1"),
         (cfg.train.checkpoint_every_n_steps >= 0, "train.checkpoint_every_n_steps must be >= 0"),
+        (cfg.train.diagnostics_every_n_steps >= 0, "train.diagnostics_every_n_steps must be >= 0"),
         (
             cfg.train.strategy in ("auto", "ddp", "ddp_spawn", "ddp_notebook"),
             f"train.strategy must be auto, ddp, ddp_spawn or ddp_notebook, got {cfg.train.strategy!r}",
@@ -291,6 +333,18 @@ def finalize(cfg: ExperimentConfig, where: str = "config") -> ExperimentConfig:
     for ok, message in checks:
         if not ok:
             raise ConfigError(f"config {where}: {message}")
+    if cfg.train.freeze_sensor and not (cfg.train.sensor_init or cfg.train.resume):
+        raise ConfigError(
+            f"config {where}: train.freeze_sensor keeps the sensor encoder fixed, so it needs "
+            "train.sensor_init=PRETRAIN.ckpt (a `bevtraj pretrain` checkpoint)"
+        )
+    if cfg.train.freeze_sensor and not cfg.uses_sensors:
+        raise ConfigError(
+            f"config {where}: train.freeze_sensor needs a model that reads sensors "
+            f"(architecture bevtraj, model.use_bev true, sensor.mode fused / lidar / camera)"
+        )
+    if cfg.train.sensor_cache_frames < 1:
+        raise ConfigError(f"config {where}: train.sensor_cache_frames must be >= 1")
     if cfg.data.root is None and cfg.data.source in ROOT_REQUIRED:
         raise ConfigError(f"config {where}: source {cfg.data.source!r} needs data.root=/path/to/the/dataset")
     parse_devices(cfg.train.devices)
@@ -339,12 +393,7 @@ def to_dict(cfg: ExperimentConfig) -> dict[str, Any]:
 
 def from_dict(data: dict[str, Any], where: str = "checkpoint") -> ExperimentConfig:
     """Rebuild a checked :class:`ExperimentConfig` from :func:`to_dict` output."""
-    preset = data.get("preset", "tiny")
-    if preset not in PRESETS:
-        raise ConfigError(f"config {where}: preset must be one of {', '.join(PRESETS)}, got {preset!r}")
-    base = OmegaConf.structured(
-        ExperimentConfig(preset=preset, model=model_preset(preset), sensor=sensor_encoder_preset(preset))
-    )
+    base = OmegaConf.structured(_base(data.get("preset", "tiny"), data.get("loss"), where))
     try:
         cfg = OmegaConf.to_object(OmegaConf.merge(base, OmegaConf.create(data)))
     except OmegaConfBaseException as err:

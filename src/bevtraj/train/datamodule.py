@@ -231,7 +231,7 @@ def build_datamodule(cfg: ExperimentConfig) -> BEVTrajDataModule:
     data = cfg.data
     source = make_source(data.source, root=data.root, **dict(data.options))
     splits = {"train": data.train_split, "val": data.val_split}
-    sensors = bool(data.sensors and cfg.model.use_bev and cfg.sensor.mode != "precomputed")
+    sensors = cfg.uses_sensors
 
     def factory(which: str) -> Dataset[Sample]:
         return WindowDataset(

@@ -1,8 +1,11 @@
 """The LightningModule that trains any model with the BEVTraj interface.
 
 The wrapped model provides ``forward(batch) -> Prediction`` and ``loss(pred, batch) -> dict`` with
-a ``"total"`` entry (``bevtraj.model.bevtraj.BEVTraj`` does). The module adds AdamW, the per-step
-warm-up + cosine learning rate, loss logging and the paper's validation metrics on the target.
+a ``"total"`` entry (``bevtraj.model.bevtraj.BEVTraj`` and the MLP baseline do). The module adds
+AdamW, the per-step warm-up + cosine learning rate, loss logging, training diagnostics
+(:mod:`bevtraj.train.diagnostics`, under ``diag/``) and the paper's validation metrics on the target.
+With ``freeze_sensor`` the model's sensor encoder stays in eval mode without gradients and its BEV is
+computed once per sensor frame (:class:`~bevtraj.train.bev_cache.FrozenBEVCache`).
 """
 
 from __future__ import annotations
@@ -19,7 +22,9 @@ from torch import nn
 from bevtraj.data.schema import Batch
 from bevtraj.eval.metrics import paper_metrics_per_agent
 from bevtraj.prediction import Prediction
+from bevtraj.train.bev_cache import FrozenBEVCache
 from bevtraj.train.checkpoint import CONFIG_KEY, FORMAT_KEY, FORMAT_VERSION
+from bevtraj.train.diagnostics import loss_gradient_norms, mode_agreement, mode_entropy, sigma_statistics
 from bevtraj.train.schedule import OptimConfig, WarmupCosine
 
 if TYPE_CHECKING:
@@ -36,9 +41,22 @@ class BEVTrajModule(pl.LightningModule):
         model: ``forward(batch) -> Prediction``, ``loss(pred, batch) -> {"total": ..., ...}``.
         optim: Optimizer and schedule settings.
         config: The resolved experiment configuration (plain dict), stored in every checkpoint.
+        freeze_sensor: Keep ``model.sensor_encoder`` fixed and cache its BEV per frame.
+        sensor_cache_frames: Capacity of that cache.
+        diagnostics_every: Log the per-term gradient norms every this many steps (0: never); the
+            cheap diagnostics (mode agreement, sigmas, mode entropy) are logged every step.
     """
 
-    def __init__(self, model: nn.Module, optim: OptimConfig, config: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        model: nn.Module,
+        optim: OptimConfig,
+        config: dict[str, Any] | None = None,
+        *,
+        freeze_sensor: bool = False,
+        sensor_cache_frames: int = 4096,
+        diagnostics_every: int = 0,
+    ) -> None:
         super().__init__()
         loss = getattr(model, "loss", None)
         if not callable(loss):
@@ -48,9 +66,28 @@ class BEVTrajModule(pl.LightningModule):
         self.optim = optim
         self.config = dict(config or {})
         self.schedule: WarmupCosine | None = None
+        self.diagnostics_every = diagnostics_every
+        self.bev_cache: FrozenBEVCache | None = None
+        self._frozen: nn.Module | None = None
+        if freeze_sensor:
+            encoder = getattr(model, "sensor_encoder", None)
+            if not isinstance(encoder, nn.Module):
+                raise ValueError("freeze_sensor needs a model with a sensor_encoder")
+            encoder.requires_grad_(False)
+            encoder.eval()
+            self._frozen = encoder
+            self.bev_cache = FrozenBEVCache(sensor_cache_frames)
 
     def forward(self, batch: Batch) -> Prediction:
-        return self.model(batch)
+        if self.bev_cache is None or self._frozen is None:
+            return self.model(batch)
+        return self.model(batch, bev=self.bev_cache.bev(self._frozen, batch))
+
+    def train(self, mode: bool = True) -> BEVTrajModule:
+        super().train(mode)
+        if self._frozen is not None:  # frozen: BatchNorm statistics and augmentation stay off
+            self._frozen.eval()
+        return self
 
     # ------------------------------------------------------------------ optimisation
 
@@ -59,7 +96,7 @@ class BEVTrajModule(pl.LightningModule):
         # in on_train_start, once the loader length is known. (Asking for the length here would
         # set the train loader up before a resumed run restores its position.)
         return torch.optim.AdamW(
-            self.model.parameters(),
+            [p for p in self.model.parameters() if p.requires_grad],
             lr=self.optim.lr,
             betas=(self.optim.beta1, self.optim.beta2),
             weight_decay=self.optim.weight_decay,
@@ -87,7 +124,7 @@ class BEVTrajModule(pl.LightningModule):
                 group["lr"] = lr
 
     def training_step(self, batch: Batch, batch_idx: int) -> torch.Tensor:
-        pred = self.model(batch)
+        pred = self(batch)
         losses = self._loss(pred, batch)
         total = losses["total"]
         if not torch.isfinite(total):
@@ -98,12 +135,26 @@ class BEVTrajModule(pl.LightningModule):
             if name != "total":
                 self.log(f"train/{name}", value.detach(), batch_size=b)
         self.log("train/lr", self.trainer.optimizers[0].param_groups[0]["lr"], batch_size=b)
+        self._log_diagnostics(pred, batch, losses)
         return total
+
+    def _log_diagnostics(self, pred: Prediction, batch: Batch, losses: dict[str, torch.Tensor]) -> None:
+        b = batch.batch_size
+        cheap = {**mode_agreement(pred, batch), **sigma_statistics(pred, batch)}
+        cheap["mode_entropy"] = mode_entropy(pred.probs)
+        for name, value in cheap.items():
+            if math.isfinite(value):
+                self.log(f"diag/{name}", value, batch_size=b)
+        every = self.diagnostics_every
+        if every > 0 and self.global_step % every == 0:
+            norms = loss_gradient_norms(losses, self.model.parameters())
+            for name, value in norms.items():
+                self.log(f"diag/grad_{name}", value, batch_size=b)
 
     # ------------------------------------------------------------------ validation
 
     def validation_step(self, batch: Batch, batch_idx: int) -> None:
-        pred = self.model(batch)
+        pred = self(batch)
         losses = self._loss(pred, batch)
         self.log("val/loss", losses["total"], sync_dist=True, batch_size=batch.batch_size)
         metrics, count = target_metrics(pred, batch)
@@ -143,9 +194,13 @@ def target_metrics(pred: Prediction, batch: Batch) -> tuple[dict[str, float], in
 
 
 def build_model(cfg: ExperimentConfig) -> nn.Module:
-    """BEVTraj of ``cfg.model`` with the sensor encoder of ``cfg.sensor`` (none when use_bev is off)."""
+    """The model of ``cfg.architecture``: BEVTraj of ``cfg.model`` with the sensor encoder of
+    ``cfg.sensor`` (none when use_bev is off), or the MLP baseline of ``cfg.mlp``."""
+    from bevtraj.baselines.mlp import MLPBaseline
     from bevtraj.model.bevtraj import BEVTraj
     from bevtraj.model.sensor_encoder import build_sensor_encoder
 
+    if cfg.architecture == "mlp":
+        return MLPBaseline(cfg.mlp, cfg.model.num_modes)
     sensor_encoder = build_sensor_encoder(cfg.sensor) if cfg.model.use_bev else None
     return BEVTraj(cfg.model, sensor_encoder)

@@ -67,11 +67,13 @@ class CheckpointPredictor:
             )
         self.model.load_state_dict(state)
         self.model.to(self.device).eval()
-        self.uses_sensors = bool(self.config.model.use_bev and self.config.data.sensors)
+        self.uses_sensors = self.config.uses_sensors
         self.global_step = int(checkpoint.get("global_step", 0))
 
     @property
     def name(self) -> str:
+        if self.config.architecture == "mlp":
+            return "mlp"
         return "bevtraj" if self.config.model.use_bev else "bevtraj-trajectory-only"
 
     def predict(self, batch: Batch) -> Prediction:

@@ -293,7 +293,14 @@ def fit(
         init_sensor_encoder(model, cfg)
     if datamodule is None:
         datamodule = build_datamodule(cfg)
-    module = BEVTrajModule(model, cfg.optim, to_dict(cfg))
+    module = BEVTrajModule(
+        model,
+        cfg.optim,
+        to_dict(cfg),
+        freeze_sensor=cfg.train.freeze_sensor,
+        sensor_cache_frames=cfg.train.sensor_cache_frames,
+        diagnostics_every=cfg.train.diagnostics_every_n_steps,
+    )
     trainer, best = build_trainer(cfg, callbacks, loggers)
     trainer.fit(module, datamodule=datamodule, ckpt_path=str(resume) if resume else None)
     last = cfg.checkpoint_dir() / f"{LAST}.ckpt"

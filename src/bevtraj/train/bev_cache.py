@@ -1,0 +1,65 @@
+"""The BEV of a frozen sensor encoder, computed once per sensor frame (``train.freeze_sensor``).
+
+With the pre-trained sensor encoder kept fixed (eval mode: no augmentation, BatchNorm statistics
+frozen, no gradients), its output is a pure function of the sensor frame, and every target of a
+frame shares it. Caching it per (scene, time) turns the most expensive part of a training step into a
+dictionary lookup after the first pass over the frames; the values are exactly what the encoder
+would compute again.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+
+import torch
+from torch import nn
+
+from bevtraj.data.schema import Batch
+
+FrameKey = tuple[str, int]
+
+
+class FrozenBEVCache:
+    """Per-frame BEV maps of a frozen encoder, least recently used first out.
+
+    Args:
+        capacity: Frames kept (a frame of the tiny preset is 0.5 MB, of the paper preset 32 MB).
+    """
+
+    def __init__(self, capacity: int) -> None:
+        if capacity < 1:
+            raise ValueError(f"FrozenBEVCache: capacity must be >= 1, got {capacity}")
+        self.capacity = capacity
+        self._maps: OrderedDict[FrameKey, torch.Tensor] = OrderedDict()
+        self.hits = 0
+        self.misses = 0
+
+    def __len__(self) -> int:
+        return len(self._maps)
+
+    @torch.no_grad()
+    def bev(self, encoder: nn.Module, batch: Batch) -> torch.Tensor:
+        """(B, C, H, W) BEV of the batch's frames: cached ones looked up, the rest computed once."""
+        keys = [(s, int(t)) for s, t in zip(batch.scenes, batch.time_indices, strict=True)]
+        if len(keys) != batch.batch_size:
+            raise ValueError("FrozenBEVCache: the batch has no scene / time metadata for every sample")
+        cached = [self._maps.get(k) for k in keys]
+        for key, value in zip(keys, cached, strict=True):
+            if value is not None:
+                self._maps.move_to_end(key)
+        missing = sum(c is None for c in cached)
+        self.hits += len(keys) - missing
+        self.misses += missing
+        if missing:
+            fresh = encoder(batch)
+            for i, key in enumerate(keys):
+                if cached[i] is None:
+                    self._put(key, fresh[i].detach().clone())  # a copy: not a view of the whole batch
+            return fresh
+        return torch.stack([c for c in cached if c is not None])
+
+    def _put(self, key: FrameKey, value: torch.Tensor) -> None:
+        self._maps[key] = value
+        self._maps.move_to_end(key)
+        while len(self._maps) > self.capacity:
+            self._maps.popitem(last=False)
