@@ -102,7 +102,8 @@ def test_forward_shapes_and_extras() -> None:
     assert len(locs["encoder_bda"]) == cfg.encoder.bda.num_layers
     assert len(locs["sgcp_bda"]) == cfg.decoder.sgcp_bda.num_layers
     assert locs["itp"].shape[:2] == (2, k)
-    assert len(locs["itr"]) == L and locs["itr"][0].shape[:3] == (2, k, FUTURE_STEPS)
+    tokens = FUTURE_STEPS // cfg.decoder.steps_per_token  # one ITR token per steps_per_token steps
+    assert len(locs["itr"]) == L and locs["itr"][0].shape[:3] == (2, k, tokens)
     pos = ex["sgcp_token_positions"]
     assert isinstance(pos, torch.Tensor) and pos.shape == (2, cfg.decoder.sgcp_bda.num_queries, 2)
     torch.testing.assert_close(pred.trajs, ex["layer_trajs"][-1])
@@ -334,3 +335,30 @@ def test_short_optimisation_overfits() -> None:
         last, ade1 = loss["total"].item(), ade
     assert (first - last) / abs(first) >= 0.9, (first, last)
     assert ade1 < 0.25 * ade0, (ade0, ade1)
+
+
+@pytest.mark.parametrize("loss", ["paper", "wta"])
+def test_overfitting_makes_the_most_probable_mode_the_best_mode(loss: str) -> None:
+    # Mode probabilities must learn which mode fits: after overfitting a small batch, argmax(prob)
+    # is the mode with the least ADE + FDE for most targets (the paper's posterior target and the
+    # wta cross-entropy alike).
+    from bevtraj.model.config import loss_preset
+    from bevtraj.model.losses import best_mode
+
+    torch.manual_seed(0)
+    cfg = replace(
+        tiny(num_modes=4, decoder=replace(tiny().decoder, num_refine_layers=1)), loss=loss_preset(loss)
+    )
+    model = BEVTraj(cfg)
+    batch = make_batch(b=8, n=4, seed=5)
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    for _ in range(200):
+        opt.zero_grad()
+        pred = model(batch)
+        model.loss(pred, batch)["total"].backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)
+        opt.step()
+    pred = model.predict(batch)
+    best = best_mode(pred.trajs, batch.agents_future[:, 0, :, :2], batch.agents_future_valid[:, 0])
+    agree = (pred.probs.argmax(-1) == best).sum().item()
+    assert agree >= 6, (agree, pred.probs, best)

@@ -21,7 +21,11 @@ MASK = torch.tensor([[True, True, True, False, False], [True, True, False, False
 
 
 def _cfg(**kw: object) -> ModelConfig:
-    return resolve(replace(model_preset("tiny"), **kw))  # type: ignore[arg-type]
+    # The paper's decoder structure (a token per step, absolute ITP means) at the tiny sizes; the
+    # recipe switches have their own tests (test_decoder_tokens.py, test_anchor.py).
+    tiny = model_preset("tiny")
+    paper_decoder = replace(tiny.decoder, anchor="none", cumulative=False, steps_per_token=1)
+    return resolve(replace(tiny, normalize=False, decoder=paper_decoder, **kw))  # type: ignore[arg-type]
 
 
 def _rand(*shape: int, seed: int = 0, scale: float = 1.0) -> torch.Tensor:

@@ -19,16 +19,20 @@ from bevtraj.train.config import (
 
 
 def test_packaged_configs_load() -> None:
-    assert {"tiny", "paper", "nuscenes", "av2", "demo"} <= set(packaged_configs())
+    assert {"tiny", "paper", "nuscenes", "av2", "demo", "mlp"} <= set(packaged_configs())
     tiny = load_config("tiny")
     assert tiny.preset == "tiny" and tiny.model.d_model == model_preset("tiny").d_model
     paper = load_config("paper")
     assert paper.model.d_model == 256 and paper.model.num_modes == 10
     assert (paper.optim.lr, paper.optim.final_lr, paper.optim.weight_decay) == (1e-4, 5e-6, 0.01)
     assert (paper.optim.warmup_epochs, paper.optim.schedule_epochs, paper.train.max_epochs) == (3, 15, 15)
-    demo = load_config("demo")  # extends tiny
-    assert demo.train.max_time is not None and demo.preset == "tiny" and demo.optim.lr == 2e-3
+    demo = load_config("demo")  # extends tiny; budgeted in optimizer steps, never wall-clock
+    assert demo.train.max_time is None and demo.train.max_steps > 0 and demo.preset == "tiny"
+    assert demo.optim.schedule_steps == demo.train.max_steps
     assert demo.optim.grad_clip == tiny.optim.grad_clip and demo.data.source == "sim"
+    mlp = load_config("mlp")  # extends demo: the same world and windows
+    assert mlp.architecture == "mlp" and mlp.data.root == demo.data.root
+    assert mlp.data.options == demo.data.options and mlp.optim.schedule_steps == mlp.train.max_steps
     # bev_channels follows the sensor encoder
     assert tiny.model.bev_channels == tiny.sensor.out_channels
 

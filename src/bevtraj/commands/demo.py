@@ -1,30 +1,45 @@
 """``bevtraj demo``: the whole product on the embedded world, in about 15 minutes on two CPU cores.
 
 1. generates the world's train and val splits (cached under ``--out``; reused when present),
-2. trains the ``tiny`` BEVTraj and the trajectory-only variant (same model with ``use_bev=False``,
-   the same recipe) under the time budget of the ``demo`` config (``train.max_time`` each),
-3. scores both and constant velocity on the held-out val split (the paper's columns),
-4. writes the table (results.md / results.json) and PNGs of predictions over the BEV.
+2. pre-trains the sensor encoder on BEV map segmentation (the paper's first stage),
+3. trains, each for a fixed number of optimizer steps (the same seed gives the same table on any
+   machine): the plain MLP (``mlp`` config), the trajectory-only BEVTraj and BEVTraj (LiDAR + cameras,
+   the pre-trained encoder kept fixed), the two BEVTraj variants with the same recipe,
+4. scores them beside constant velocity and CTRV on the held-out val split (the paper's columns),
+5. writes the table (results.md / results.json), the learning curves (learning_curves.csv / .png) and
+   PNGs of predictions over the BEV.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 PAPER_COLUMNS: tuple[str, ...] = ("minADE5", "minADE10", "minFDE1", "minFDE10", "MissRate")
+PRETRAIN_FILE = "sensor_pretrain.ckpt"
+
+
+@dataclass(frozen=True)
+class PretrainPlan:
+    """Sensor-encoder pre-training of the demo (map segmentation on the train split's frames)."""
+
+    epochs: int = 2
+    batch_size: int = 4
+    lr: float = 2e-3
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser = sub.add_parser(
         "demo",
-        help="generate the embedded world, train tiny BEVTraj + trajectory-only, compare, plot (~15 min CPU)",
+        help="generate the embedded world, train BEVTraj + baselines, compare, plot (~15 min CPU)",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -32,45 +47,75 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--out", type=Path, default=Path("demo_out"), help="output folder (default demo_out/)"
     )
     parser.add_argument(
-        "--config", default="demo", help="training config (default: the packaged demo config)"
+        "--config", default="demo", help="BEVTraj training config (default: the packaged demo config)"
     )
-    parser.add_argument("overrides", nargs="*", metavar="key=value", help="overrides of the training config")
+    parser.add_argument(
+        "--mlp-config", default="mlp", help="MLP baseline training config (default: the packaged mlp)"
+    )
+    parser.add_argument(
+        "overrides", nargs="*", metavar="key=value", help="overrides of the training configs (every model)"
+    )
     parser.add_argument("--plots", type=int, default=6, metavar="N", help="prediction PNGs to write")
+    parser.add_argument(
+        "--pretrain-epochs", type=int, default=PretrainPlan.epochs, metavar="N", help="sensor pre-training"
+    )
     parser.add_argument("--no-progress", action="store_true", help="hide progress bars")
     parser.set_defaults(func=run)
     return parser
 
 
 def run(args: argparse.Namespace) -> int:
+    from bevtraj.data.schema import DataError
     from bevtraj.train.checkpoint import CheckpointError
     from bevtraj.train.config import ConfigError
 
     try:
-        run_comparison(args.out, args.config, args.overrides, args.plots, not args.no_progress)
+        if args.pretrain_epochs < 1:
+            raise ConfigError(f"--pretrain-epochs must be >= 1, got {args.pretrain_epochs}")
+        run_comparison(
+            args.out,
+            args.config,
+            args.overrides,
+            args.plots,
+            not args.no_progress,
+            mlp_config=args.mlp_config,
+            pretrain=PretrainPlan(epochs=args.pretrain_epochs),
+        )
         return 0
-    except (ConfigError, CheckpointError) as err:
+    except (ConfigError, CheckpointError, DataError) as err:
         print(f"bevtraj demo: error: {err}", file=sys.stderr)
         return 2
 
 
 def run_comparison(
-    out: Path, config: str = "demo", overrides: Sequence[str] = (), plots: int = 6, progress: bool = True
+    out: Path,
+    config: str = "demo",
+    overrides: Sequence[str] = (),
+    plots: int = 6,
+    progress: bool = True,
+    *,
+    mlp_config: str = "mlp",
+    pretrain: PretrainPlan = PretrainPlan(),
+    upper_bound: bool = False,
 ) -> dict[str, Any]:
-    """Generate the world, train BEVTraj and trajectory-only, score them and CV, plot, report.
+    """Generate the world, pre-train the sensor encoder, train every model, score, plot, report.
 
     Args:
-        out: Output folder (world cache, runs, plots, results.md / results.json).
-        config: Training config name or YAML path.
-        overrides: ``key=value`` overrides of the training config (both models).
+        out: Output folder (world cache, runs, plots, results.md / results.json, learning curves).
+        config: BEVTraj training config name or YAML path (both BEVTraj variants).
+        overrides: ``key=value`` overrides of every training config.
         plots: Number of prediction PNGs.
         progress: Show progress bars.
+        mlp_config: The MLP baseline's training config.
+        pretrain: The sensor-encoder pre-training plan.
+        upper_bound: Also train BEVTraj on the ground-truth label raster (``sensor.mode=labels``).
 
     Returns:
         The results.json payload (scores per model with the paper's columns, steps, timings).
     """
     import torch
 
-    from bevtraj.baselines import ConstantVelocity
+    from bevtraj.baselines import CTRV, ConstantVelocity
     from bevtraj.data.sources.base import make_source
     from bevtraj.eval.evaluate import evaluate
     from bevtraj.train.checkpoint import CheckpointError
@@ -86,8 +131,21 @@ def run_comparison(
         f"train.progress_bar={str(progress).lower()}",
         *overrides,
     ]
-    cfg_bev = load_config(config, [*base, "train.name=bevtraj"])
-    cfg_traj = load_config(config, [*base, "train.name=trajectory_only", "model.use_bev=false"])
+    sensor_ckpt = out / "pretrain" / PRETRAIN_FILE
+    # Every config is built (and so checked) before any work starts.
+    configs = {
+        "MLP": load_config(mlp_config, [*base, "train.name=mlp"]),
+        "trajectory-only": load_config(config, [*base, "train.name=trajectory_only", "model.use_bev=false"]),
+        "BEVTraj": load_config(
+            config,
+            [*base, "train.name=bevtraj", f"train.sensor_init={sensor_ckpt}", "train.freeze_sensor=true"],
+        ),
+    }
+    if upper_bound:
+        configs["BEVTraj (label raster)"] = load_config(
+            config, [*base, "train.name=bevtraj_labels", "sensor.mode=labels"]
+        )
+    cfg_bev = configs["BEVTraj"]
     clock = _Clock()
 
     data = cfg_bev.data
@@ -98,41 +156,84 @@ def run_comparison(
             ensure(split)
     clock.lap("world generation")
 
+    seg = pretrain_sensor_encoder(cfg_bev, sensor_ckpt, pretrain, progress)
+    clock.lap("sensor pre-training")
+
     runs: dict[str, Any] = {}
-    for label, cfg in (("BEVTraj", cfg_bev), ("trajectory-only", cfg_traj)):
-        print(f"\n== training {label} (budget {cfg.train.max_time or 'none'}) ==", flush=True)
-        result = fit(cfg)
-        runs[label] = result
+    for label, cfg in configs.items():
+        print(f"\n== training {label} ({cfg.train.max_steps} steps of {cfg.data.batch_size}) ==", flush=True)
+        runs[label] = fit(cfg)
         clock.lap(f"training {label}")
 
-    predictors: dict[str, Any] = {"constant velocity": ConstantVelocity()}
+    predictors: dict[str, Any] = {"constant velocity": ConstantVelocity(), "CTRV": CTRV()}
     for label, result in runs.items():
-        ckpt = result.best_checkpoint or result.last_checkpoint
+        ckpt = result.last_checkpoint or result.best_checkpoint
         if ckpt is None:
             raise CheckpointError(f"training {label} wrote no checkpoint under {result.run_dir}")
         predictors[label] = CheckpointPredictor(ckpt)
     scores: dict[str, dict[str, float]] = {}
     for label, predictor in predictors.items():
         res = evaluate(
-            predictor, source, data.val_split, protocols=("paper",), batch_size=32, progress=progress
+            predictor,
+            source,
+            data.val_split,
+            protocols=("paper",),
+            batch_size=32,
+            progress=progress,
+            max_agents=data.max_agents,
         )
         scores[label] = res["protocols"]["paper"]
         scores[label]["num_scored"] = res["num_scored"]
     clock.lap("evaluation")
 
-    pngs = _plots(predictors, source, data.val_split, out / "plots", plots, cfg_bev.model.bev_range_m)
+    curves = _learning_curves(runs, out, scores)
+    pngs = _plots(predictors, source, data.val_split, out / "plots", plots, cfg_bev)
     clock.lap("plots")
 
+    budgets = {
+        label: {"steps": r.global_step, "batch_size": configs[label].data.batch_size}
+        for label, r in runs.items()
+    }
     table = results_table(scores)
-    steps = {label: r.global_step for label, r in runs.items()}
-    report = _report(table, scores, steps, clock)
+    report = _report(table, scores, budgets, seg, clock)
     print("\n" + report)
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.md").write_text(report + "\n")
-    payload = {"scores": scores, "steps": steps, "timings_s": clock.laps, "plots": [str(p) for p in pngs]}
+    payload = {
+        "scores": scores,
+        "budgets": budgets,
+        "sensor_pretrain": seg,
+        "timings_s": clock.laps,
+        "learning_curves": curves,
+        "plots": [str(p) for p in pngs],
+    }
     (out / "results.json").write_text(json.dumps(payload, indent=2) + "\n")
     print(f"\nwrote {out / 'results.md'}, {out / 'results.json'} and {len(pngs)} PNGs in {out / 'plots'}")
     return payload
+
+
+def pretrain_sensor_encoder(cfg: Any, path: Path, plan: PretrainPlan, progress: bool) -> dict[str, float]:
+    """Pre-train ``cfg.sensor`` on map segmentation of the train split's frames; returns val IoU."""
+    from bevtraj.train.pretrain import PretrainConfig, frame_loader, pretrain
+
+    data = cfg.data
+    loaders = [
+        frame_loader(
+            data.source,
+            data.root,
+            split,
+            plan.batch_size,
+            shuffle=split == data.train_split,
+            seed=cfg.train.seed,
+            source_options=dict(data.options),
+        )
+        for split in (data.train_split, data.val_split)
+    ]
+    pre = PretrainConfig(encoder=cfg.sensor, epochs=plan.epochs, lr=plan.lr, seed=cfg.train.seed)
+    print(f"\n== pre-training the sensor encoder ({plan.epochs} epochs of {plan.batch_size}) ==", flush=True)
+    result = pretrain(pre, loaders[0], loaders[1], out=path, progress=progress)
+    last = result.history[-1]
+    return {k[len("val_") :]: float(v) for k, v in last.items() if k.startswith("val_")}
 
 
 class _Clock:
@@ -162,30 +263,69 @@ def results_table(scores: dict[str, dict[str, float]]) -> str:
     return "\n".join([head, rule, *rows])
 
 
-def _report(table: str, scores: dict[str, dict[str, float]], steps: dict[str, int], clock: _Clock) -> str:
-    lines = ["## bevtraj demo: embedded world, held-out val split", "", table, ""]
+def _ratio_lines(scores: dict[str, dict[str, float]]) -> list[str]:
     bev = scores.get("BEVTraj")
-    if bev is not None:
-        for other in ("trajectory-only", "constant velocity"):
-            ref = scores.get(other)
-            if ref and ref["minFDE10"] > 0:
-                change = 100.0 * (1.0 - bev["minFDE10"] / ref["minFDE10"])
-                side = "below" if change >= 0 else "above"
-                lines.append(
-                    f"BEVTraj minFDE10 is {abs(change):.1f} % {side} {other}'s; "
-                    f"MissRate {bev['MissRate']:.3f} vs {ref['MissRate']:.3f}"
-                )
-    lines.append("optimizer steps: " + ", ".join(f"{k} {v}" for k, v in steps.items()))
+    if bev is None:
+        return []
+    lines = []
+    for other in ("constant velocity", "MLP", "trajectory-only"):
+        ref = scores.get(other)
+        if not ref:
+            continue
+        parts = [
+            f"{metric} {bev[metric] / ref[metric]:.2f}x"
+            for metric in ("minFDE1", "minFDE10")
+            if ref[metric] > 0 and math.isfinite(ref[metric])
+        ]
+        lines.append(f"BEVTraj / {other}: " + ", ".join(parts))
+    best_mr = min(scores, key=lambda name: scores[name]["MissRate"])
+    lines.append(f"lowest Miss Rate: {best_mr} ({scores[best_mr]['MissRate']:.3f})")
+    return lines
+
+
+def _report(
+    table: str,
+    scores: dict[str, dict[str, float]],
+    budgets: dict[str, dict[str, int]],
+    seg: dict[str, float],
+    clock: _Clock,
+) -> str:
+    lines = ["## bevtraj demo: embedded world, held-out val split", "", table, "", *_ratio_lines(scores)]
+    lines.append(
+        "training budgets: "
+        + ", ".join(f"{k} {v['steps']} steps x {v['batch_size']}" for k, v in budgets.items())
+    )
+    if seg:
+        ious = ", ".join(f"{k} {v:.2f}" for k, v in seg.items() if k != "loss")
+        lines.append(f"sensor pre-training val IoU: {ious}")
     lines.append(
         "time: " + ", ".join(f"{k} {v:.0f} s" for k, v in clock.laps.items()) + f"; total {clock.total:.0f} s"
     )
     return "\n".join(lines)
 
 
+def _learning_curves(
+    runs: dict[str, Any], out: Path, scores: dict[str, dict[str, float]]
+) -> dict[str, list[dict[str, float]]]:
+    """Validation minFDE1 / minFDE10 against the step of every run, as CSV and PNG."""
+    from bevtraj.viz.learning_curves import plot_curves, read_curve, write_curves_csv
+
+    curves = {}
+    for label, result in runs.items():
+        csv_path = Path(result.run_dir) / "csv" / "metrics.csv"
+        if csv_path.is_file():
+            curves[label] = read_curve(csv_path)
+    if curves:
+        write_curves_csv(curves, out / "learning_curves.csv")
+        refs = {k: v for k, v in scores.items() if k in ("constant velocity",)}
+        plot_curves(curves, out / "learning_curves.png", references=refs)
+    return curves
+
+
 def _plots(
-    predictors: dict[str, Any], source: Any, split: str, folder: Path, count: int, range_m: float
+    predictors: dict[str, Any], source: Any, split: str, folder: Path, count: int, cfg: Any
 ) -> list[Path]:
-    """PNGs of the val windows spread over the split: every model side by side."""
+    """PNGs of the val windows spread over the split: every learned model side by side."""
     import numpy as np
 
     from bevtraj.data.collate import collate_samples
@@ -194,8 +334,8 @@ def _plots(
 
     if count <= 0:
         return []
-    ds = WindowDataset(source, split, sensors=True)
+    ds = WindowDataset(source, split, sensors=True, max_agents=cfg.data.max_agents)
     picks = np.unique(np.linspace(0, len(ds) - 1, count).round().astype(int)).tolist()
     batch = collate_samples([ds[i] for i in picks])
-    preds = {name: p.predict(batch) for name, p in predictors.items() if name != "constant velocity"}
-    return plot_many(batch, preds, folder, list(range(len(picks))), range_m=range_m)
+    preds = {name: p.predict(batch) for name, p in predictors.items() if hasattr(p, "config")}
+    return plot_many(batch, preds, folder, list(range(len(picks))), range_m=cfg.model.bev_range_m)

@@ -6,6 +6,7 @@ data:
   root: null            # sim: the world's cache folder (null: the source's default)
   batch_size: 8
   num_workers: 0
+  max_agents: 16        # the target and its 15 nearest agents (the paper: 32)
 optim:
   lr: 1.0e-3            # a small model from scratch: 10x the paper's rate
   final_lr: 5.0e-5

@@ -54,6 +54,7 @@ class BDALayer(nn.Module):
             positional_keys=cfg.positional_keys,
             dropout=cfg.dropout,
             pe_temperature=cfg.pe_temperature,
+            value_dim=cfg.value_dim or None,
         )
         self.ffn = MLP(d, cfg.ffn_dim, d, dropout=cfg.dropout)
         self.norm1, self.norm2, self.norm3 = nn.LayerNorm(d), nn.LayerNorm(d), nn.LayerNorm(d)
@@ -116,7 +117,7 @@ class BEVDeformableAggregation(nn.Module):
         """Aggregate ``value`` into tokens.
 
         Args:
-            value: (B, D, H, W) BEV map in the ego frame (already reduced to D channels).
+            value: (B, C, H, W) BEV map in the ego frame (C = ``value_dim`` or D).
             reference_init: (B, Nq, 2) ego-frame metres to start from (clamped inside ±R), or None
                 for the learnable ones.
             query_init: (B, Nq, D) initial queries, or None for the learnable zero-initialised ones.

@@ -1,9 +1,11 @@
 """The full BEVTraj model: BEV -> Scene Context Encoder -> Iterative Deformable Decoder -> Prediction.
 
 The incoming BEV (B, C_bev, H, W) is reduced to D channels by 1x1 conv + GroupNorm + ReLU, one copy
-for the encoder and one for the decoder (paper / authors). Where the BEV comes from, in order: the
-``bev`` argument, the sensor encoder, ``batch.bev_features``, the rasterised ``batch.bev_labels``
-(as float). With ``cfg.use_bev`` False the BEV is never read (trajectory-only variant).
+for the encoder and one for the decoder (paper / authors); with ``bev_reduction="none"`` both read
+the C_bev-channel map itself (each deformable attention projects what it samples). Where the BEV
+comes from, in order: the ``bev`` argument, the sensor encoder, ``batch.bev_features``, the
+rasterised ``batch.bev_labels`` (as float). With ``cfg.use_bev`` False the BEV is never read
+(trajectory-only variant).
 """
 
 from __future__ import annotations
@@ -47,7 +49,8 @@ class BEVTraj(nn.Module):
                 f"sensor_encoder.out_channels {out_channels} != ModelConfig.bev_channels {cfg.bev_channels}"
             )
         self.sensor_encoder = sensor_encoder
-        if cfg.use_bev:
+        self.reduce = cfg.use_bev and cfg.bev_reduction == "conv"
+        if self.reduce:
             self.encoder_reduce = _reduction(cfg.bev_channels, cfg.d_model, cfg.bev_norm_groups)
             self.decoder_reduce = _reduction(cfg.bev_channels, cfg.d_model, cfg.bev_norm_groups)
         self.encoder = SceneContextEncoder(cfg.encoder)
@@ -100,10 +103,13 @@ class BEVTraj(nn.Module):
         if cfg.use_bev:
             raw = self._bev(batch, bev).to(dtype)
             # Channels-last once here: every deformable attention gathers per-cell channel vectors.
-            enc_bev, dec_bev = (
-                bev.contiguous(memory_format=torch.channels_last)
-                for bev in (self.encoder_reduce(raw), self.decoder_reduce(raw))
-            )
+            if self.reduce:
+                enc_bev, dec_bev = (
+                    bev.contiguous(memory_format=torch.channels_last)
+                    for bev in (self.encoder_reduce(raw), self.decoder_reduce(raw))
+                )
+            else:
+                enc_bev = dec_bev = raw.contiguous(memory_format=torch.channels_last)
         ctx = self.encoder(batch, enc_bev)
         pose = batch.target_to_ego.to(dtype)
         out = self.decoder(

@@ -22,6 +22,9 @@ Training-recipe switches (not in the paper; each measured by ``benchmarks/recipe
 documented in docs/training.md; the ``paper`` preset keeps the paper's choice, ``tiny`` the measured
 one):
   * ``normalize``: agent features and position heads in units of 10 m (:mod:`bevtraj.model.scaling`).
+  * ``bev_reduction``: ``"conv"`` (paper: a 1x1 conv + GroupNorm + ReLU per branch maps the BEV to D
+    channels over the whole map, for every window) or ``"none"``: every deformable attention reads the
+    C-channel BEV directly through its own (linear) value projection, so no full-map work remains.
   * ``decoder.anchor``: ``"none"`` (paper: ITP means are absolute) or ``"goal"``: goals are offsets
     from the constant-velocity end point and ITP builds each mode on the constant-acceleration path
     that starts at the target's velocity and reaches that mode's goal (a residual on top).
@@ -164,6 +167,7 @@ class ModelConfig:
         bev_range_m: Half extent R of the BEV map.
         bev_size: Cells per side of the BEV map.
         bev_norm_groups: GroupNorm groups of the BEV channel reductions.
+        bev_reduction: ``"conv"`` or ``"none"`` (see the module docstring).
         use_bev: False = trajectory-only variant.
         normalize: Inputs and position heads in units of 10 m (see the module docstring).
         pre_encoder: Pre-Encoder on/off.
@@ -183,6 +187,7 @@ class ModelConfig:
     bev_range_m: float = BEV_RANGE_M
     bev_size: int = BEV_SIZE
     bev_norm_groups: int = 32
+    bev_reduction: str = "conv"
     use_bev: bool = True
     normalize: bool = False
     pre_encoder: bool = True
@@ -196,6 +201,14 @@ class ModelConfig:
     @property
     def grid(self) -> BEVGrid:
         return BEVGrid(self.bev_range_m, self.bev_size)
+
+    @property
+    def bev_value_channels(self) -> int | None:
+        """Channels of the BEV the deformable attentions read (None: D, the reduced map)."""
+        return self.bev_channels if self.bev_reduction == "none" else None
+
+
+BEV_REDUCTIONS: tuple[str, ...] = ("conv", "none")
 
 
 def validate_config(cfg: ModelConfig) -> None:
@@ -219,6 +232,7 @@ def validate_config(cfg: ModelConfig) -> None:
         )
     choices = (
         ("decoder.anchor", cfg.decoder.anchor, ANCHORS),
+        ("bev_reduction", cfg.bev_reduction, BEV_REDUCTIONS),
         ("loss.recipe", cfg.loss.recipe, LOSS_RECIPES),
         ("loss.goal_loss", cfg.loss.goal_loss, GOAL_LOSSES),
         ("loss.mode_target", cfg.loss.mode_target, MODE_TARGETS),
@@ -243,7 +257,10 @@ def resolve(cfg: ModelConfig) -> ModelConfig:
     """
     validate_config(cfg)
     range_m, size = float(cfg.bev_range_m), int(cfg.bev_size)
-    enc_bda = replace(cfg.encoder.bda, d_model=cfg.d_model, range_m=range_m, grid_size=size)
+    value_dim = cfg.bev_value_channels or 0
+    enc_bda = replace(
+        cfg.encoder.bda, d_model=cfg.d_model, value_dim=value_dim, range_m=range_m, grid_size=size
+    )
     encoder = replace(
         cfg.encoder,
         d_model=cfg.d_model,
@@ -255,7 +272,12 @@ def resolve(cfg: ModelConfig) -> ModelConfig:
         bda=enc_bda,
     )
     dec_bda = replace(
-        cfg.decoder.sgcp_bda, d_model=cfg.d_model, learnable_reference=False, range_m=range_m, grid_size=size
+        cfg.decoder.sgcp_bda,
+        d_model=cfg.d_model,
+        value_dim=value_dim,
+        learnable_reference=False,
+        range_m=range_m,
+        grid_size=size,
     )
     decoder = replace(cfg.decoder, sgcp_bda=dec_bda)
     return replace(cfg, encoder=encoder, decoder=decoder)
@@ -266,14 +288,22 @@ def model_preset(name: str) -> ModelConfig:
 
     paper: D = 256, K = 10, T = 60, BEV 512 x 128 x 128 over ±51.2 m, Pre-Encoder 2 layers, encoder
     BDA 256 tokens x 3 layers, 6 local-attention layers, SGCP with a 256-token decoder BDA, 5 ITR
-    layers. tiny: D = 64, K = 6, BEV 64 x 64 (C = the label raster's channels), 1-2 layers each,
-    32 BDA tokens.
+    layers; the paper's training recipe (no recipe switch on). tiny: D = 64, K = 6, BEV 64 x 64
+    (C = the label raster's channels), 1-2 layers each, 32 BDA tokens, and the recipe the CPU
+    measurements support (benchmarks/recipe_ablation.py): ``normalize``, ``decoder.anchor="goal"``,
+    ``decoder.cumulative``, ``decoder.steps_per_token=5``, one Pre-Encoder layer pair.
     """
     if name == "paper":
         return resolve(ModelConfig(encoder=encoder_preset("paper")))
     if name == "tiny":
         enc = encoder_preset("tiny")
-        enc = replace(enc, local_layers=1, dropout=0.0, bda=replace(enc.bda, num_layers=1, dropout=0.0))
+        enc = replace(
+            enc,
+            local_layers=1,
+            pre_encoder_layers=1,
+            dropout=0.0,
+            bda=replace(enc.bda, num_layers=1, dropout=0.0),
+        )
         dec = DecoderConfig(
             num_heads=4,
             ffn_dim=128,
@@ -293,6 +323,9 @@ def model_preset(name: str) -> ModelConfig:
             num_refine_layers=2,
             bottleneck_dim=8,
             cls_step_dim=4,
+            anchor="goal",
+            cumulative=True,
+            steps_per_token=5,
         )
         cfg = ModelConfig(
             d_model=64,
@@ -300,6 +333,7 @@ def model_preset(name: str) -> ModelConfig:
             bev_channels=len(BEVClass),
             bev_size=64,
             bev_norm_groups=8,
+            normalize=True,
             encoder=enc,
             decoder=dec,
         )

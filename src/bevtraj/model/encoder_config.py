@@ -19,7 +19,9 @@ class BDAConfig:
     """BEV Deformable Aggregation (encoder side; the decoder's SGCP builds its own copy).
 
     Attributes:
-        d_model: Token size D (also the channels of the incoming, already reduced BEV map).
+        d_model: Token size D.
+        value_dim: Channels of the BEV map it reads (0: D, the map reduced to D channels; set by
+            ``ModelConfig.bev_reduction``).
         num_queries: BA queries N_m.
         num_layers: Refinement layers.
         num_heads: Heads of self- and deformable attention.
@@ -38,6 +40,7 @@ class BDAConfig:
     """
 
     d_model: int = 256
+    value_dim: int = 0
     num_queries: int = 256
     num_layers: int = 3
     num_heads: int = 8

@@ -130,8 +130,9 @@ class SceneContextEncoder(nn.Module):
         if cfg.use_bda:
             if bev is None:
                 raise ValueError("bev is required when EncoderConfig.use_bda is True")
-            if bev.dim() != 4 or bev.shape[0] != b or bev.shape[1] != cfg.d_model:
-                raise ValueError(f"bev must be (B={b}, D={cfg.d_model}, H, W), got {tuple(bev.shape)}")
+            channels = cfg.bda.value_dim or cfg.d_model
+            if bev.dim() != 4 or bev.shape[0] != b or bev.shape[1] != channels:
+                raise ValueError(f"bev must be (B={b}, C={channels}, H, W), got {tuple(bev.shape)}")
             if not torch.isfinite(bev).all():
                 raise ValueError("bev contains NaN or inf")
 

@@ -96,6 +96,8 @@ class TrainConfig:
         precision: Lightning precision (``32-true``, ``bf16-mixed``, ``16-mixed``).
         accumulate_grad_batches: Batches per optimizer step.
         val_every_n_epochs: Validation period in epochs.
+        val_every_n_steps: Validation period in optimizer steps instead (0: per epoch); gives
+            learning curves at a fixed step grid.
         checkpoint_every_n_steps: Also refresh ``last.ckpt`` every n optimizer steps (0: only at
             validation and at the end).
         log_every_n_steps: Logging period.
@@ -130,6 +132,7 @@ class TrainConfig:
     precision: str = "32-true"
     accumulate_grad_batches: int = 1
     val_every_n_epochs: int = 1
+    val_every_n_steps: int = 0
     checkpoint_every_n_steps: int = 0
     log_every_n_steps: int = 10
     diagnostics_every_n_steps: int = 0
@@ -325,6 +328,9 @@ def finalize(cfg: ExperimentConfig, where: str = "config") -> ExperimentConfig:
         (cfg.train.accumulate_grad_batches >= 1, "train.accumulate_grad_batches must be >= 1"),
         (cfg.train.checkpoint_every_n_steps >= 0, "train.checkpoint_every_n_steps must be >= 0"),
         (cfg.train.diagnostics_every_n_steps >= 0, "train.diagnostics_every_n_steps must be >= 0"),
+        (cfg.train.val_every_n_steps >= 0, "train.val_every_n_steps must be >= 0"),
+        (cfg.optim.warmup_steps >= -1, "optim.warmup_steps must be >= 0 (or -1: use warmup_epochs)"),
+        (cfg.optim.schedule_steps >= -1, "optim.schedule_steps must be >= 0 (or -1: use schedule_epochs)"),
         (
             cfg.train.strategy in ("auto", "ddp", "ddp_spawn", "ddp_notebook"),
             f"train.strategy must be auto, ddp, ddp_spawn or ddp_notebook, got {cfg.train.strategy!r}",

@@ -108,10 +108,7 @@ class BEVTrajModule(pl.LightningModule):
         if not math.isfinite(batches):
             raise ValueError("the training loader has no length; the LR schedule needs steps per epoch")
         steps_per_epoch = max(1, math.ceil(batches / trainer.accumulate_grad_batches))
-        o = self.optim
-        self.schedule = WarmupCosine.from_epochs(
-            o.lr, o.final_lr, o.warmup_epochs, o.schedule_epochs, steps_per_epoch
-        )
+        self.schedule = self.optim.schedule(steps_per_epoch)
 
     def on_train_batch_start(self, batch: Batch, batch_idx: int) -> None:
         # The rate is a function of the optimizer step only, so a resumed run (mid-epoch

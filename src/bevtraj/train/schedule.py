@@ -22,6 +22,9 @@ class OptimConfig:
         beta2: AdamW beta2.
         warmup_epochs: Linear warm-up length in epochs (fractions allowed; stepped per batch).
         schedule_epochs: Epochs from the start until the cosine reaches ``final_lr``.
+        warmup_steps: The warm-up in optimizer steps instead (-1: use ``warmup_epochs``).
+        schedule_steps: The whole schedule in optimizer steps instead (-1: use ``schedule_epochs``);
+            step budgets (``train.max_steps``) reproduce on any dataset size and machine.
         grad_clip: Gradient-norm clipping threshold (0 = off; the authors used 5).
     """
 
@@ -32,7 +35,18 @@ class OptimConfig:
     beta2: float = 0.999
     warmup_epochs: float = 3.0
     schedule_epochs: float = 15.0
+    warmup_steps: int = -1
+    schedule_steps: int = -1
     grad_clip: float = 5.0
+
+    def schedule(self, steps_per_epoch: int) -> WarmupCosine:
+        """The learning-rate curve; the step settings, when given, replace the epoch ones."""
+        per_epoch = WarmupCosine.from_epochs(
+            self.lr, self.final_lr, self.warmup_epochs, self.schedule_epochs, steps_per_epoch
+        )
+        warmup = self.warmup_steps if self.warmup_steps >= 0 else per_epoch.warmup_steps
+        total = self.schedule_steps if self.schedule_steps >= 0 else per_epoch.total_steps
+        return WarmupCosine(self.lr, self.final_lr, warmup, max(total, warmup))
 
 
 @dataclass(frozen=True)

@@ -75,6 +75,7 @@ class InitialTrajectoryPrediction(nn.Module):
                 positional_keys=cfg.positional_keys,
                 dropout=dec.dropout,
                 pe_temperature=dec.deform_pe_temperature,
+                value_dim=cfg.bev_value_channels,
             )
             self.norm2 = nn.LayerNorm(d)
         self.ffn = MLP(d, dec.ffn_dim, d, dropout=dec.dropout)

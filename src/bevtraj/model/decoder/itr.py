@@ -50,6 +50,7 @@ class RefinementLayer(nn.Module):
                 positional_keys=cfg.positional_keys,
                 dropout=dec.dropout,
                 pe_temperature=dec.deform_pe_temperature,
+                value_dim=cfg.bev_value_channels,
             )
             self.norm_d = nn.LayerNorm(d)
         self.ffn = MLP(d, dec.ffn_dim, d, dropout=dec.dropout)
