@@ -22,11 +22,12 @@ from bevtraj.conventions import (
     PAST_STEPS,
     AgentType,
 )
+from bevtraj.errors import InputError
 
 NDArray = npt.NDArray[Any]
 
 
-class DataError(ValueError):
+class DataError(InputError):
     """Bad input data: the message names the file or scene and what is wrong."""
 
 

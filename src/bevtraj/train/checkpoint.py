@@ -21,6 +21,8 @@ from typing import Any
 import torch
 from lightning.fabric.plugins.io.torch_io import TorchCheckpointIO
 
+from bevtraj.errors import InputError
+
 CONFIG_KEY = "bevtraj_config"
 """Checkpoint entry holding the resolved experiment configuration (a plain dict)."""
 FORMAT_KEY = "bevtraj_format"
@@ -29,7 +31,7 @@ COMPATIBILITY_SECTIONS: tuple[str, ...] = ("preset", "model", "sensor")
 """Config sections that must match for a checkpoint's weights to fit the run's model."""
 
 
-class CheckpointError(ValueError):
+class CheckpointError(InputError):
     """A checkpoint that cannot be used: missing, truncated, not ours, or from another config."""
 
 

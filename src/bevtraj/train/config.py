@@ -25,6 +25,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from bevtraj.baselines.mlp import MLPConfig
 from bevtraj.conventions import MAX_AGENTS
+from bevtraj.errors import InputError
 from bevtraj.model.config import LOSS_RECIPES, ModelConfig, loss_preset, model_preset, resolve
 from bevtraj.model.sensor_encoder.config import SensorEncoderConfig, sensor_encoder_preset
 from bevtraj.train.checkpoint import atomic_write_text
@@ -38,7 +39,7 @@ CONFIG_FILE = "config.yaml"
 """Name of the resolved config written beside the checkpoints."""
 
 
-class ConfigError(ValueError):
+class ConfigError(InputError):
     """A config file or override that does not fit :class:`ExperimentConfig`."""
 
 
