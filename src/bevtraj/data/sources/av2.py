@@ -39,9 +39,9 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -56,6 +56,7 @@ from bevtraj.data.sources.av2_io import (
     yaw_of,
 )
 from bevtraj.data.sources.base import Source, register_source
+from bevtraj.data.sources.options import as_bool, as_choice, as_float, as_int, as_size
 from bevtraj.data.targets import track_path_length
 
 log = logging.getLogger(__name__)
@@ -111,6 +112,8 @@ class TargetRules:
         max_targets: Targets kept per window, nearest to the ego first.
         stride: Steps between window "now"s (5 = 0.5 s).
         require_full_future: The target must be valid at all 60 future steps.
+        first_now: The earliest "now" step (20: a full 2 s past inside the log; 0 also allows
+            windows at a log's first sweep, e.g. the shipped fixture log whose only sweep is there).
     """
 
     min_seen_fraction: float = 0.6
@@ -118,6 +121,30 @@ class TargetRules:
     max_targets: int = 5
     stride: int = 5
     require_full_future: bool = True
+    first_now: int = CURRENT_INDEX
+
+    @staticmethod
+    def from_option(value: TargetRules | Mapping[str, Any] | None) -> TargetRules:
+        """Rules from a ``TargetRules``, a mapping of some of its fields (``rules.stride=1``) or None."""
+        if value is None or isinstance(value, TargetRules):
+            return value or TargetRules()
+        owner = "av2"
+        if not isinstance(value, Mapping):
+            raise DataError(f"{owner} option rules={value!r}: must be a mapping of TargetRules fields")
+        known = [f.name for f in fields(TargetRules)]
+        unknown = sorted(set(value) - set(known))
+        if unknown:
+            raise DataError(f"{owner} option rules has no field {unknown}; its fields: {', '.join(known)}")
+        rules = TargetRules()
+        checks: dict[str, Any] = {
+            "min_seen_fraction": lambda v: as_float(owner, "rules.min_seen_fraction", v, 0.0, 1.0),
+            "min_moving_m": lambda v: as_float(owner, "rules.min_moving_m", v, 0.0),
+            "max_targets": lambda v: as_int(owner, "rules.max_targets", v, 1),
+            "stride": lambda v: as_int(owner, "rules.stride", v, 1),
+            "require_full_future": lambda v: as_bool(owner, "rules.require_full_future", v),
+            "first_now": lambda v: as_int(owner, "rules.first_now", v, 0),
+        }
+        return replace(rules, **{k: checks[k](v) for k, v in value.items()})
 
 
 def find_logs(root: Path) -> dict[str, Path]:
@@ -143,7 +170,8 @@ class AV2SensorSource(Source):
         sweeps: Previous LiDAR sweeps aggregated with the current one (those whose files exist).
         default_split: Split of logs that sit under no ``train`` / ``val`` / ``test`` folder.
         image_size: (H, W) every camera image is resized to.
-        rules: Target selection rules.
+        rules: Target selection rules (or a mapping of some of their fields, e.g. from
+            ``--source-option rules.first_now=0``).
     """
 
     name: ClassVar[str] = "av2"
@@ -155,18 +183,16 @@ class AV2SensorSource(Source):
         sweeps: int = 9,
         default_split: str = "val",
         image_size: tuple[int, int] = (900, 1600),
-        rules: TargetRules | None = None,
+        rules: TargetRules | Mapping[str, Any] | None = None,
     ) -> None:
         self.root = Path(root)
-        if sweeps < 0:
-            raise ValueError(f"sweeps must be >= 0, got {sweeps}")
-        if default_split not in _SPLIT_FOLDERS:
-            raise ValueError(f"default_split must be one of {_SPLIT_FOLDERS}, got {default_split!r}")
-        self.sweeps = sweeps
-        self.default_split = default_split
-        self.image_size = image_size
-        self.rules = rules or TargetRules()
+        self.sweeps = as_int(self.name, "sweeps", sweeps, 0)
+        self.default_split = as_choice(self.name, "default_split", default_split, _SPLIT_FOLDERS)
+        self.image_size = as_size(self.name, "image_size", image_size)
+        self.rules = TargetRules.from_option(rules)
         self._logs = find_logs(self.root)
+        if not self._logs:
+            raise DataError(f"{self.root}: no AV2 log folders (with {' or '.join(ANNOTATION_FILES)}) found")
 
     def split_of(self, log_id: str) -> str:
         """The folder-derived split of one log."""
@@ -268,9 +294,10 @@ class AV2SensorSource(Source):
     def windows(self, scene: Scene, split: str) -> list[Window]:
         """Targets: vehicles (not the ego) seen for >= 60 % of the log that move >= 4 m over it.
 
-        "Now" runs over steps 20, 25, ... (a full 2 s past inside the log) up to T - 61 (a full 6 s
-        future inside the log). At each "now", a qualifying vehicle must be valid there (and, with
-        ``require_full_future``, at all 60 future steps); the ``max_targets`` with the smallest mean
+        "Now" runs over steps 20, 25, ... (a full 2 s past inside the log; ``rules.first_now`` and
+        ``rules.stride``) up to T - 61 (a full 6 s future inside the log). At each "now", a
+        qualifying vehicle must be valid there (and, with ``require_full_future``, at all 60
+        future steps); the ``max_targets`` with the smallest mean
         distance to the ego (per-step ego position, over the target's valid steps of the 81-step
         window) are kept, each as its own window.
         """
@@ -293,8 +320,8 @@ def select_av2_targets(scene: Scene, rules: TargetRules) -> list[Window]:
     ego_pos = scene.positions[scene.ego_index]
     dist = np.linalg.norm(scene.positions - ego_pos[None], axis=-1)  # (A, T), per-step ego position
     out: list[Window] = []
-    for now in range(CURRENT_INDEX, t - FUTURE_STEPS, rules.stride):
-        span = slice(now - CURRENT_INDEX, now + FUTURE_STEPS + 1)
+    for now in range(rules.first_now, t - FUTURE_STEPS, rules.stride):
+        span = slice(max(now - CURRENT_INDEX, 0), now + FUTURE_STEPS + 1)
         ok = qualifies & valid[:, now] & valid[scene.ego_index, now]
         if rules.require_full_future:
             ok &= valid[:, now + 1 : now + FUTURE_STEPS + 1].all(axis=1)

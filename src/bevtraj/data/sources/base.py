@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import inspect
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -79,10 +80,24 @@ def source_names() -> tuple[str, ...]:
 
 
 def make_source(name: str, root: str | Path | None = None, **options: Any) -> Source:
-    """Build the adapter ``name`` (its module is imported on demand, so devkits stay optional)."""
+    """Build the adapter ``name`` (its module is imported on demand, so devkits stay optional).
+
+    Raises:
+        DataError: An unknown source, an option the source does not have, a missing root for a
+            source that needs one, or (from the constructor) a bad option value.
+    """
     if name not in _REGISTRY:
         raise DataError(f"unknown source {name!r}; known sources: {', '.join(_REGISTRY)}")
     if name not in _CLASSES:
         importlib.import_module(_REGISTRY[name])
     factory: Callable[..., Source] = _CLASSES[name]
+    parameters = inspect.signature(factory).parameters
+    known = [p for p in parameters if p != "root"]
+    unknown = sorted(set(options) - set(known))
+    if unknown:
+        raise DataError(
+            f"source {name!r} has no option {', '.join(map(repr, unknown))}; its options: {', '.join(known)}"
+        )
+    if root is None and "root" in parameters and parameters["root"].default is inspect.Parameter.empty:
+        raise DataError(f"source {name!r} needs --root DIR (data.root in a training config)")
     return factory(root=root, **options) if root is not None else factory(**options)

@@ -36,6 +36,7 @@ from bevtraj.data.resample import interpolate_keyframes
 from bevtraj.data.schema import CameraFrame, DataError, NDArray, Scene, SensorFrame, Window
 from bevtraj.data.sources.av2_io import quat_to_matrix
 from bevtraj.data.sources.base import Source, register_source
+from bevtraj.data.sources.options import as_bool, as_choice, as_float, as_int
 
 log = logging.getLogger(__name__)
 
@@ -44,7 +45,9 @@ EGO_SIZE = (4.084, 1.73, 1.562)
 EGO_ID = "ego"
 LIDAR = "LIDAR_TOP"
 PREDICTION_SCENES = Path("maps") / "prediction" / "prediction_scenes.json"
+VERSIONS: tuple[str, ...] = ("v1.0-mini", "v1.0-trainval")
 _MINI_SPLITS = ("mini_train", "mini_val")
+_ANNOTATION_FIELDS = ("instance_token", "translation", "rotation", "size", "category_name")
 _NUM_IN_TRAIN_VAL = 200  # the devkit's prediction split: train_val = the first 200 train scenes
 
 
@@ -99,13 +102,11 @@ class NuScenesSource(Source):
         cameras: bool = True,
         verbose: bool = False,
     ) -> None:
-        if version not in ("v1.0-mini", "v1.0-trainval"):
-            raise DataError(f"nuScenes version must be v1.0-mini or v1.0-trainval, got {version!r}")
-        if sweeps < 0 or not image_scale > 0:
-            raise ValueError(f"need sweeps >= 0 and image_scale > 0, got {sweeps}, {image_scale}")
-        self.root, self.version = Path(root), version
-        self.sweeps, self.image_scale, self.cameras = sweeps, float(image_scale), cameras
-        self.nusc = _open_devkit(self.root, version, verbose)
+        self.root, self.version = Path(root), as_choice(self.name, "version", version, VERSIONS)
+        self.sweeps = as_int(self.name, "sweeps", sweeps, 0)
+        self.image_scale = as_float(self.name, "image_scale", image_scale, 0.01, 4.0)
+        self.cameras = as_bool(self.name, "cameras", cameras)
+        self.nusc = _open_devkit(self.root, version, as_bool(self.name, "verbose", verbose))
         self._scenes = {s["name"]: s for s in self.nusc.scene}
         self.challenge = (self.root / PREDICTION_SCENES).is_file()
         self._pairs: dict[str, dict[str, list[tuple[str, str]]]] = {}
@@ -162,6 +163,15 @@ class NuScenesSource(Source):
     def load_scene(self, name: str) -> Scene:
         if name not in self._scenes:
             raise DataError(f"nuScenes scene {name!r} not in {self.root / self.version}")
+        try:
+            return self._load_scene(name)
+        except KeyError as err:
+            raise DataError(
+                f"{self.root / self.version}: scene {name!r}: a table record lacks the field {err}, "
+                "or refers to a token no table has"
+            ) from None
+
+    def _load_scene(self, name: str) -> Scene:
         nusc = self.nusc
         samples = []
         token = self._scenes[name]["first_sample_token"]
@@ -181,13 +191,15 @@ class NuScenesSource(Source):
         for j, s in enumerate(samples):
             for ann_token in s["anns"]:
                 ann = nusc.get("sample_annotation", ann_token)
+                where = f"{table}/sample_annotation.json {ann_token}"
+                lacking = [key for key in _ANNOTATION_FIELDS if key not in ann]
+                if lacking:
+                    raise DataError(f"{where}: the record has no {', '.join(map(repr, lacking))} field")
                 i = row[ann["instance_token"]]
-                m = pose_matrix(
-                    ann["translation"], ann["rotation"], f"{table}/sample_annotation.json {ann_token}"
-                )
+                m = pose_matrix(ann["translation"], ann["rotation"], where)
                 wlh = np.asarray(ann["size"], dtype=np.float64)
                 if wlh.shape != (3,) or not np.isfinite(wlh).all() or (wlh < 0).any():
-                    raise DataError(f"{table}/sample_annotation.json {ann_token}: bad size {ann['size']}")
+                    raise DataError(f"{where}: bad size {ann['size']}")
                 pos[i, j], yaw[i, j] = m[:2, 3], np.arctan2(m[1, 0], m[0, 0])
                 size[i, j] = wlh[[1, 0, 2]]
                 valid[i, j] = True

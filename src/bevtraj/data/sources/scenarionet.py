@@ -24,10 +24,11 @@ from typing import Any
 
 import numpy as np
 
-from bevtraj.conventions import DT, KEYFRAME_STRIDE, AgentType
+from bevtraj.conventions import DT, KEYFRAME_STRIDE, PAST_STEPS, AgentType
 from bevtraj.data.safe_pickle import load_pickle
 from bevtraj.data.schema import DataError, NDArray, Scene, Window
 from bevtraj.data.sources.base import Source, register_source
+from bevtraj.data.sources.options import as_agent_types, as_bool, as_float, as_int
 from bevtraj.data.targets import select_windows
 
 NUSCENES_MINI_VAL: tuple[str, ...] = ("scene-0103", "scene-0916")
@@ -79,26 +80,44 @@ class ScenarioNetSource(Source):
         stride: int = 1,
         min_moving_distance: float = 0.0,
     ) -> None:
+        self.types = as_agent_types(self.name, "types", types)
+        self.min_past_valid = as_int(self.name, "min_past_valid", min_past_valid, 1, PAST_STEPS)
+        self.include_ego = as_bool(self.name, "include_ego", include_ego)
+        self.stride = as_int(self.name, "stride", stride, 1)
+        self.min_moving_distance = as_float(self.name, "min_moving_distance", min_moving_distance, 0.0)
         self.root = Path(root)
         if not self.root.exists():
             raise DataError(f"ScenarioNet root {self.root} does not exist")
         if not self.root.is_dir():
             raise DataError(f"ScenarioNet root {self.root} is not a folder")
-        self.types = tuple(types)
-        self.min_past_valid = min_past_valid
-        self.include_ego = include_ego
-        self.stride = stride
-        self.min_moving_distance = min_moving_distance
-        self._files = _index_scenarios(self.root)
+        self._files, self._unreadable = _index_scenarios(self.root)
         if not self._files:
             raise DataError(f"ScenarioNet root {self.root}: no scenario pickles (*.pkl) found")
 
     def scene_names(self, split: str) -> list[str]:
+        """The scenes of ``split`` found under the root, unreadable files of the split included.
+
+        An unreadable file is listed under a named split when its file name ends with one of the
+        split's scene names (ScenarioNet names files ``sd_<dataset>_<version>_<scene>.pkl``), so that
+        loading it reports it instead of the scene vanishing; scenes of the split that have no file
+        under the root are named in one warning.
+        """
         self.check_split(split)
         if split == "all":
             return sorted(self._files)
         wanted = set(_split_scenes(split))
-        return sorted(name for name in self._files if name in wanted)
+        found = {name for name in self._files if name in wanted}
+        named = {stem: _scene_named_by(stem, wanted) for stem in self._unreadable}
+        broken = {stem: scene for stem, scene in named.items() if scene is not None}
+        absent = wanted - found - set(broken.values())
+        if absent:
+            shown = ", ".join(sorted(absent)[:5]) + (", ..." if len(absent) > 5 else "")
+            warnings.warn(
+                f"ScenarioNet root {self.root}: {len(absent)} of the {len(wanted)} scenes of split "
+                f"{split!r} have no scenario file there ({shown})",
+                stacklevel=2,
+            )
+        return sorted(found | set(broken))
 
     def scene_file(self, name: str) -> Path:
         """The pickle file of scene ``name``."""
@@ -265,48 +284,89 @@ def _split_scenes(split: str) -> tuple[str, ...]:
     return tuple(getattr(splits, split))
 
 
-def _index_scenarios(root: Path) -> dict[str, Path]:
+def _scene_named_by(stem: str, scenes: set[str]) -> str | None:
+    """The scene of ``scenes`` a scenario file stem names (``sd_nuscenes_v1.0-mini_scene-0103``)."""
+    if stem in scenes:
+        return stem
+    return next((scene for scene in sorted(scenes) if stem.endswith(f"_{scene}")), None)
+
+
+def _index_scenarios(root: Path) -> tuple[dict[str, Path], set[str]]:
     """Scene name -> scenario file under ``root``, from the summaries or (else) the files themselves.
 
-    Files whose scene name is unknown and that cannot be read are listed under their file stem, so
-    that loading them later fails with a clear error instead of disappearing silently.
+    Files whose scene name is unknown and that cannot be read are listed under their file stem (the
+    second return value names them), so that loading them later fails with a clear error instead of
+    disappearing silently. Files a summary lists but that are missing are named in one warning.
+
+    Raises:
+        DataError: A ``dataset_mapping.pkl`` points outside ``root``.
     """
     files: dict[str, Path] = {}
+    unreadable: set[str] = set()
     known: set[Path] = set()
     duplicates: list[str] = []
+    missing: list[str] = []
     for summary_path in sorted(root.rglob("dataset_summary.pkl")):
-        folder = summary_path.parent
-        try:
-            summary = load_pickle(summary_path)
-            mapping_path = folder / "dataset_mapping.pkl"
-            mapping = load_pickle(mapping_path) if mapping_path.is_file() else {}
-        except DataError as err:
-            warnings.warn(f"ignoring an unreadable ScenarioNet index: {err}", stacklevel=3)
-            continue
-        if not isinstance(summary, dict) or not isinstance(mapping, dict):
-            warnings.warn(f"ignoring {summary_path}: not a ScenarioNet summary dict", stacklevel=3)
-            continue
-        for file_name, meta in summary.items():
-            path = (folder / str(mapping.get(file_name, "")) / str(file_name)).resolve()
-            scene_id = meta.get("id", meta.get("scenario_id")) if isinstance(meta, dict) else None
-            if scene_id is None or not path.is_file():
+        entries = _summary_entries(summary_path, root)
+        for scene_id, path in entries:
+            if not path.is_file():
+                missing.append(str(path))
                 continue
-            _add(files, str(scene_id), path, duplicates)
+            _add(files, scene_id, path, duplicates)
             known.add(path)
     for path in sorted(root.rglob("*.pkl")):
         if path.name in _INDEX_FILES or path.resolve() in known:
             continue
         try:
-            scene_id = _scene_id(load_pickle(path))
+            file_id = _scene_id(load_pickle(path))
         except DataError:
-            scene_id = None
-        _add(files, str(scene_id) if scene_id is not None else path.stem, path.resolve(), duplicates)
+            file_id = None
+        if file_id is None:
+            unreadable.add(path.stem)
+        _add(files, file_id if file_id is not None else path.stem, path.resolve(), duplicates)
+    if missing:
+        warnings.warn(
+            f"ScenarioNet root {root}: {len(missing)} scenario files listed in a dataset_summary.pkl "
+            f"are missing: {missing[:3]}",
+            stacklevel=3,
+        )
     if duplicates:
         warnings.warn(
             f"ScenarioNet root {root}: {len(duplicates)} duplicate scenes kept once: {duplicates[:5]}",
             stacklevel=3,
         )
-    return files
+    return files, unreadable
+
+
+def _summary_entries(summary_path: Path, root: Path) -> list[tuple[str, Path]]:
+    """(scene id, resolved file) of every entry of one ``dataset_summary.pkl`` that names its id.
+
+    An unreadable summary or mapping is ignored with a warning (the files are then indexed one by
+    one); a mapping entry that leads outside ``root`` is refused.
+    """
+    folder = summary_path.parent
+    mapping_path = folder / "dataset_mapping.pkl"
+    try:
+        summary = load_pickle(summary_path)
+        mapping = load_pickle(mapping_path) if mapping_path.is_file() else {}
+    except DataError as err:
+        warnings.warn(f"ignoring an unreadable ScenarioNet index: {err}", stacklevel=4)
+        return []
+    if not isinstance(summary, dict) or not isinstance(mapping, dict):
+        warnings.warn(f"ignoring {summary_path}: not a ScenarioNet summary dict", stacklevel=4)
+        return []
+    inside = root.resolve()
+    entries = []
+    for file_name, meta in summary.items():
+        path = (folder / str(mapping.get(file_name, "")) / str(file_name)).resolve()
+        if not path.is_relative_to(inside):
+            raise DataError(
+                f"{mapping_path}: maps {file_name!r} to {path}, outside the root {root}; refusing to read it"
+            )
+        scene_id = meta.get("id", meta.get("scenario_id")) if isinstance(meta, dict) else None
+        if scene_id is not None:
+            entries.append((str(scene_id), path))
+    return entries
 
 
 def _scene_id(data: Any) -> str | None:

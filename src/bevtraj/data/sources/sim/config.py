@@ -334,11 +334,14 @@ class WorldConfig:
                     lidar_beams=16, lidar_azimuth_res_deg=2.0, lidar_sweeps=2, image_height=32, image_width=56
                 ),
             )
-        raise ValueError(f"sim config: unknown preset {name!r}; known: default, demo, tiny")
+        raise ValueError(f"sim config: unknown preset {name!r}; known: {', '.join(PRESETS)}")
 
     def with_updates(self, **changes: Any) -> WorldConfig:
         return replace(self, **changes)
 
+
+PRESETS: tuple[str, ...] = ("default", "demo", "tiny")
+"""Names :meth:`WorldConfig.preset` knows."""
 
 PARKING_WIDTH_M = 2.4
 """Asphalt strip between the outer lane and the curb (parked cars stand there)."""

@@ -15,8 +15,9 @@ from tqdm import tqdm
 from bevtraj.conventions import FUTURE_STEPS, PAST_STEPS, AgentType
 from bevtraj.data.schema import DataError, Scene, Window
 from bevtraj.data.sources.base import Source, register_source
+from bevtraj.data.sources.options import as_bool, as_int
 from bevtraj.data.sources.sim.cache import SceneCache, encode_scene
-from bevtraj.data.sources.sim.config import WorldConfig
+from bevtraj.data.sources.sim.config import PRESETS, WorldConfig
 from bevtraj.data.sources.sim.world import generate_scene
 
 SPLIT_OFFSETS: dict[str, int] = {"train": 0, "val": 1_000_000, "test": 2_000_000}
@@ -40,6 +41,22 @@ def _make_shard(job: tuple[dict[str, Any], str, int, int, int, str]) -> int:
         arrays.update(encode_scene(scene, k))
     cache.write(split, shard, arrays)
     return count
+
+
+def _world_config(config: WorldConfig | str | Mapping[str, Any] | None) -> WorldConfig:
+    """The world config of the ``config`` option: a config, a preset name or a mapping of fields."""
+    try:
+        if config is None or isinstance(config, WorldConfig):
+            return config or WorldConfig()
+        if isinstance(config, str):
+            return WorldConfig.preset(config)
+        if isinstance(config, Mapping):
+            return WorldConfig.from_dict(dict(config))
+    except (TypeError, ValueError) as err:
+        raise DataError(f"sim option config: {err}") from None
+    raise DataError(
+        f"sim option config={config!r}: must be a preset name ({', '.join(PRESETS)}) or a mapping"
+    )
 
 
 @register_source
@@ -67,26 +84,24 @@ class SimSource(Source):
         shard_size: int = 4,
         progress: bool = True,
     ) -> None:
-        if config is None:
-            config = WorldConfig()
-        elif isinstance(config, str):
-            config = WorldConfig.preset(config)
-        elif isinstance(config, Mapping):
-            config = WorldConfig.from_dict(dict(config))
-        self.config: WorldConfig = config
+        self.config: WorldConfig = _world_config(config)
+        if num_scenes is not None and not isinstance(num_scenes, Mapping):
+            raise DataError(f"sim option num_scenes={num_scenes!r}: must map splits to scene counts")
         counts = dict(DEFAULT_SCENES)
         for split, n in (num_scenes or {}).items():
             if split not in self.splits:
-                raise ValueError(f"sim source: unknown split {split!r} in num_scenes")
-            if int(n) != n or n < 0 or n >= 1_000_000:
-                raise ValueError(f"sim source: num_scenes[{split!r}] must be an int in 0..999999, got {n}")
-            counts[split] = int(n)
-        if workers < 1:
-            raise ValueError(f"sim source: workers must be >= 1, got {workers}")
+                raise DataError(
+                    f"sim option num_scenes: unknown split {split!r}; splits: {', '.join(self.splits)}"
+                )
+            counts[split] = as_int(self.name, f"num_scenes.{split}", n, 0, 999_999)
         self.num_scenes = counts
-        self.workers = workers
-        self.progress = progress
-        self.cache = SceneCache(Path(root) if root is not None else _default_root(), config, shard_size)
+        self.workers = as_int(self.name, "workers", workers, 1)
+        self.progress = as_bool(self.name, "progress", progress)
+        shard_size = as_int(self.name, "shard_size", shard_size, 1)
+        folder = Path(root) if root is not None else _default_root()
+        if folder.exists() and not folder.is_dir():
+            raise DataError(f"sim cache root {folder} is a file, not a folder")
+        self.cache = SceneCache(folder, self.config, shard_size)
         self._ready: set[str] = set()
 
     def scene_names(self, split: str) -> list[str]:
