@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import warnings
-from collections import OrderedDict
+from collections import Counter, OrderedDict
+from collections.abc import Collection
 from typing import Any
 
 from torch.utils.data import Dataset
 from tqdm import tqdm
 
 from bevtraj.conventions import MAX_AGENTS
+from bevtraj.data.inputs import INPUTS, describe, inputs_at, keep_sensor_inputs
 from bevtraj.data.schema import DataError, Sample, Scene, Window
 from bevtraj.data.sources.base import Source
 from bevtraj.data.windows import make_sample
@@ -20,7 +22,10 @@ class WindowDataset(Dataset[Sample]):
 
     The window index is built once: each scene of the split is loaded and the source's target
     selection lists its windows. Scenes that fail with :class:`DataError` are skipped and reported
-    in one warning (``skipped`` keeps the messages). Loaded scenes are kept in a small LRU cache.
+    in one warning (``skipped`` keeps the messages); when every scene fails, the split is refused.
+    Windows that lack an input of ``require`` at "now" (:mod:`bevtraj.data.inputs`) are selected out
+    and counted in one warning (``unserved`` keeps the count); when none is left, the split is
+    refused. Loaded scenes are kept in a small LRU cache.
 
     Args:
         source: The dataset adapter.
@@ -29,6 +34,11 @@ class WindowDataset(Dataset[Sample]):
         sensors: Attach sensor inputs (LiDAR, cameras) to the samples.
         cache_size: Number of scenes kept in memory (>= 1).
         progress: Show a progress bar while the index is built.
+        require: Inputs the model reads at "now" (``lidar``, ``cameras``, ``bev_labels``); samples
+            then carry only the sensor inputs named here.
+
+    Raises:
+        DataError: No scene of the split could be read, or no window offers the required inputs.
     """
 
     def __init__(
@@ -40,38 +50,85 @@ class WindowDataset(Dataset[Sample]):
         sensors: bool = True,
         cache_size: int = 8,
         progress: bool = False,
+        require: Collection[str] = (),
     ) -> None:
         if cache_size < 1:
             raise ValueError(f"cache_size must be >= 1, got {cache_size}")
+        unknown = sorted(set(require) - set(INPUTS))
+        if unknown:
+            raise ValueError(f"require: unknown inputs {unknown}; known: {', '.join(INPUTS)}")
         self.source = source
         self.split = split
         self.max_agents = max_agents
         self.sensors = sensors
         self.cache_size = cache_size
+        self.require = frozenset(require)
         self._cache: OrderedDict[str, Scene] = OrderedDict()
         self.windows: list[Window] = []
         self.skipped: list[str] = []
+        self.unserved = 0
+        lacking: Counter[str] = Counter()
         names = source.scene_names(split)
         for name in tqdm(names, desc=f"indexing {source.name}/{split}", unit="scene", disable=not progress):
             try:
                 scene = self._load(name)
-                self.windows.extend(source.windows(scene, split))
+                windows = source.windows(scene, split)
             except DataError as err:
                 self.skipped.append(str(err))
+                continue
+            self.windows.extend(self._servable(scene, windows, lacking))
+        where = f"{source.name}/{split}"
         if self.skipped:
             listed = "; ".join(self.skipped[:5]) + ("; ..." if len(self.skipped) > 5 else "")
+            if len(self.skipped) == len(names):
+                raise DataError(f"{where}: none of its {len(names)} scenes could be read: {listed}")
             warnings.warn(
-                f"WindowDataset {source.name}/{split}: skipped {len(self.skipped)} of {len(names)} "
+                f"WindowDataset {where}: skipped {len(self.skipped)} of {len(names)} "
                 f"scenes with bad data: {listed}",
                 stacklevel=2,
             )
+        if self.unserved:
+            self._report_unserved(where, lacking)
+
+    def _servable(self, scene: Scene, windows: list[Window], lacking: Counter[str]) -> list[Window]:
+        """The windows of ``scene`` whose "now" offers every required input; counts the others."""
+        if not self.require:
+            return windows
+        have: dict[int, frozenset[str]] = {}
+        kept = []
+        for window in windows:
+            t = window.time_index
+            if t not in have:
+                have[t] = inputs_at(scene, t)
+            missing = self.require - have[t]
+            if missing:
+                self.unserved += 1
+                lacking.update(missing)
+            else:
+                kept.append(window)
+        return kept
+
+    def _report_unserved(self, where: str, lacking: Counter[str]) -> None:
+        total = self.unserved + len(self.windows)
+        counts = ", ".join(f"{lacking[name]} without {name}" for name in INPUTS if lacking[name])
+        need = f"the model reads {describe(self.require)} at 'now'"
+        if not self.windows:
+            raise DataError(
+                f"{where}: none of its {total} windows can be served: {need} ({counts}); use data "
+                "with those inputs or a model that does not read them"
+            )
+        warnings.warn(
+            f"WindowDataset {where}: selected out {self.unserved} of {total} windows: {need} ({counts})",
+            stacklevel=3,
+        )
 
     def __len__(self) -> int:
         return len(self.windows)
 
     def __getitem__(self, index: int) -> Sample:
         window = self.windows[index]
-        return make_sample(self._load(window.scene), window, self.max_agents, sensors=self.sensors)
+        sample = make_sample(self._load(window.scene), window, self.max_agents, sensors=self.sensors)
+        return keep_sensor_inputs(sample, self.require) if self.require else sample
 
     def _load(self, name: str) -> Scene:
         scene = self._cache.get(name)

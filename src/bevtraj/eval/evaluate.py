@@ -62,7 +62,8 @@ def evaluate(
 
     Args:
         predictor: Anything with ``predict(batch) -> Prediction``; sensors are loaded unless it
-            has ``uses_sensors = False``.
+            has ``uses_sensors = False``, and windows without the inputs named in its optional
+            ``sensor_inputs`` (e.g. ``{"lidar"}``) are selected out.
         source: The dataset adapter.
         split: Split name.
         protocols: Any of ``paper``, ``nuscenes``, ``av2``.
@@ -88,7 +89,10 @@ def evaluate(
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
     sensors = bool(getattr(predictor, "uses_sensors", True))
-    dataset = WindowDataset(source, split, max_agents=max_agents, sensors=sensors, progress=progress)
+    require = frozenset(getattr(predictor, "sensor_inputs", ()))
+    dataset = WindowDataset(
+        source, split, max_agents=max_agents, sensors=sensors, progress=progress, require=require
+    )
     if len(dataset) == 0:
         raise DataError(f"{source.name}/{split}: no prediction windows to evaluate")
     loader = DataLoader(

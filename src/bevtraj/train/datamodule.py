@@ -19,6 +19,7 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler, Subset
 
 from bevtraj.data.collate import collate_samples
 from bevtraj.data.dataset import WindowDataset
+from bevtraj.data.inputs import encoder_inputs
 from bevtraj.data.schema import Sample
 from bevtraj.data.sources.base import make_source
 
@@ -223,15 +224,26 @@ class BEVTrajDataModule(pl.LightningDataModule):
         )
 
 
+def model_inputs(cfg: ExperimentConfig) -> frozenset[str]:
+    """What the model of ``cfg`` reads at "now" (:mod:`bevtraj.data.inputs`): none without a BEV."""
+    if not cfg.uses_sensors:
+        return frozenset()
+    return encoder_inputs(cfg.sensor.mode)
+
+
 def build_datamodule(cfg: ExperimentConfig) -> BEVTrajDataModule:
     """The data module of ``cfg.data``: a :class:`WindowDataset` per split of the configured source.
 
-    Sensor inputs are loaded only when the model uses the BEV (the trajectory-only variant skips them).
+    Sensor inputs are loaded only when the model uses the BEV (the trajectory-only variant skips them);
+    windows without the inputs the model reads are selected out (:func:`model_inputs`).
     """
     data = cfg.data
     source = make_source(data.source, root=data.root, **dict(data.options))
     splits = {"train": data.train_split, "val": data.val_split}
+    for split in splits.values():
+        source.check_split(split)
     sensors = cfg.uses_sensors
+    require = model_inputs(cfg)
 
     def factory(which: str) -> Dataset[Sample]:
         return WindowDataset(
@@ -241,6 +253,7 @@ def build_datamodule(cfg: ExperimentConfig) -> BEVTrajDataModule:
             sensors=sensors,
             cache_size=data.cache_size,
             progress=cfg.train.progress_bar,
+            require=require,
         )
 
     return BEVTrajDataModule(

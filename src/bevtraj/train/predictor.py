@@ -25,6 +25,7 @@ from bevtraj.geometry import se2_apply
 from bevtraj.prediction import Prediction, Predictor
 from bevtraj.train.checkpoint import CheckpointError, atomic_write_bytes, checkpoint_config, read_checkpoint
 from bevtraj.train.config import ConfigError, ExperimentConfig, from_dict
+from bevtraj.train.datamodule import model_inputs
 from bevtraj.train.module import build_model
 
 _PREFIX = "model."
@@ -40,6 +41,7 @@ class CheckpointPredictor:
     Attributes:
         config: The experiment configuration the checkpoint was trained with.
         uses_sensors: Whether batches need sensor inputs (False for the trajectory-only variant).
+        sensor_inputs: The inputs the model reads at "now" (windows without them are selected out).
         global_step: Optimizer steps of the checkpoint.
 
     Raises:
@@ -57,17 +59,10 @@ class CheckpointPredictor:
             raise CheckpointError(f"checkpoint {self.path}: its stored config is unusable ({err})") from err
         self.device = torch.device(device)
         self.model = build_model(self.config)
-        state = {k[len(_PREFIX) :]: v for k, v in checkpoint["state_dict"].items() if k.startswith(_PREFIX)}
-        expected = set(self.model.state_dict())
-        missing, extra = sorted(expected - set(state)), sorted(set(state) - expected)
-        if missing or extra:
-            raise CheckpointError(
-                f"checkpoint {self.path}: weights do not fit the model of its config "
-                f"(missing {missing[:3]}, unexpected {extra[:3]})"
-            )
-        self.model.load_state_dict(state)
+        self.model.load_state_dict(model_weights(checkpoint, self.model.state_dict(), self.path))
         self.model.to(self.device).eval()
         self.uses_sensors = self.config.uses_sensors
+        self.sensor_inputs = model_inputs(self.config)
         self.global_step = int(checkpoint.get("global_step", 0))
 
     @property
@@ -87,6 +82,36 @@ class CheckpointPredictor:
             goals=None if pred.goals is None else pred.goals.float().cpu(),
             extras=pred.extras,
         )
+
+
+def model_weights(
+    checkpoint: dict[str, Any], expected: dict[str, torch.Tensor], path: Path
+) -> dict[str, torch.Tensor]:
+    """The model's weights from a checkpoint's ``state_dict``, checked against the model's own.
+
+    Raises:
+        CheckpointError: A missing or unexpected tensor, or one of another shape (named, with both
+            shapes), e.g. weights of another ``num_modes`` than the stored config says.
+    """
+    raw = checkpoint["state_dict"]
+    if not isinstance(raw, dict):
+        raise CheckpointError(f"checkpoint {path}: 'state_dict' is not a mapping of tensors")
+    state = {k[len(_PREFIX) :]: v for k, v in raw.items() if str(k).startswith(_PREFIX)}
+    missing, extra = sorted(set(expected) - set(state)), sorted(set(state) - set(expected))
+    if missing or extra:
+        raise CheckpointError(
+            f"checkpoint {path}: weights do not fit the model of its config "
+            f"(missing {missing[:3]}, unexpected {extra[:3]})"
+        )
+    for name, tensor in state.items():
+        if not isinstance(tensor, torch.Tensor):
+            raise CheckpointError(f"checkpoint {path}: weight {name!r} is not a tensor")
+        if tensor.shape != expected[name].shape:
+            raise CheckpointError(
+                f"checkpoint {path}: weight {name!r} has shape {tuple(tensor.shape)}, but the model of its "
+                f"config needs {tuple(expected[name].shape)} (weights and config disagree)"
+            )
+    return state
 
 
 def load_predictor(path: str | Path, device: str | torch.device = "cpu") -> CheckpointPredictor:
@@ -119,7 +144,12 @@ def dataset_for(
     split = split or data.val_split
     src.check_split(split)
     ds: Dataset[Sample] = WindowDataset(
-        src, split, max_agents=data.max_agents, sensors=predictor.uses_sensors, cache_size=data.cache_size
+        src,
+        split,
+        max_agents=data.max_agents,
+        sensors=predictor.uses_sensors,
+        cache_size=data.cache_size,
+        require=predictor.sensor_inputs,
     )
     if max_samples is not None:
         ds = Subset(ds, range(min(max_samples, len(ds))))  # type: ignore[arg-type]

@@ -251,10 +251,12 @@ def save_checkpoint(
 
 def read_pretrain_checkpoint(path: str | Path) -> dict[str, Any]:
     """Load and check a pre-training checkpoint (weights only, no code runs)."""
+    from bevtraj.train.checkpoint import load_file
+
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no such pre-training checkpoint: {path}")
-    state = torch.load(path, map_location="cpu", weights_only=True)
+    state = load_file(path)
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise DataError(f"{path}: not a sensor-encoder pre-training checkpoint (format {CHECKPOINT_FORMAT})")
     return state
@@ -341,17 +343,23 @@ def frame_loader(
     num_workers: int = 0,
     seed: int = 0,
     source_options: dict[str, Any] | None = None,
+    mode: str = "fused",
 ) -> DataLoader[Any]:
     """A DataLoader of one sample per sensor frame of ``split`` (``WindowDataset`` + ``collate_samples``).
 
     ``source_options`` go to the source's constructor (e.g. ``{"config": "tiny"}`` for ``sim``).
+    Frames without a BEV label raster or without the sensors an encoder of ``mode`` reads are
+    selected out with a warning (the split is refused when none is left).
     """
     from bevtraj.data.collate import collate_samples
     from bevtraj.data.dataset import WindowDataset
+    from bevtraj.data.inputs import BEV_LABELS, encoder_inputs
     from bevtraj.data.sources.base import make_source
 
     src = make_source(source, root, **(source_options or {}))
-    frames = unique_frames(WindowDataset(src, split, sensors=True, progress=True))
+    src.check_split(split)
+    require = encoder_inputs(mode) | {BEV_LABELS}
+    frames = unique_frames(WindowDataset(src, split, sensors=True, progress=True, require=require))
     if len(frames) == 0:  # type: ignore[arg-type]
         raise DataError(f"source {source!r} split {split!r} has no windows")
     if max_frames is not None and len(frames) > max_frames:  # type: ignore[arg-type]

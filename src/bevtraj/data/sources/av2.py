@@ -46,6 +46,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from bevtraj.conventions import CURRENT_INDEX, FUTURE_STEPS, AgentType
+from bevtraj.data.inputs import CAMERAS, LIDAR
 from bevtraj.data.schema import CameraFrame, DataError, NDArray, Scene, SensorFrame, Window
 from bevtraj.data.sources.av2_io import (
     POSE_COLUMNS,
@@ -342,6 +343,7 @@ class _LidarFrames(Mapping[int, SensorFrame]):
         self._source, self._folder, self._ts, self._poses = source, folder, ts_ns, city_ego
         lidar = folder / "sensors" / "lidar"
         self._steps = [i for i, ts in enumerate(ts_ns) if (lidar / f"{int(ts)}.feather").is_file()]
+        self._has_cameras: bool | None = None
 
     def __len__(self) -> int:
         return len(self._steps)
@@ -351,6 +353,18 @@ class _LidarFrames(Mapping[int, SensorFrame]):
 
     def __contains__(self, step: object) -> bool:
         return step in self._steps
+
+    def inputs_at(self, step: int) -> frozenset[str]:
+        """The sensor inputs of ``step`` without reading them (see :mod:`bevtraj.data.inputs`)."""
+        if step not in self._steps:
+            return frozenset()
+        if self._has_cameras is None:
+            self._has_cameras = any(self._camera_images(name) for name in CAMERA_MAP.values())
+        return frozenset((LIDAR, CAMERAS) if self._has_cameras else (LIDAR,))
+
+    def _camera_images(self, av2_name: str) -> list[Path]:
+        folder = self._folder / "sensors" / "cameras" / av2_name
+        return sorted(folder.glob("*.jpg")) if folder.is_dir() else []
 
     def __getitem__(self, step: int) -> SensorFrame:
         if step not in self._steps:
@@ -384,8 +398,7 @@ class _LidarFrames(Mapping[int, SensorFrame]):
         intr_row = {n: i for i, n in enumerate(intr["sensor_name"].tolist())}
         frames = []
         for name, av2_name in CAMERA_MAP.items():
-            folder = cam_root / av2_name
-            images = sorted(folder.glob("*.jpg")) if folder.is_dir() else []
+            images = self._camera_images(av2_name)
             if not images or av2_name not in intr_row or av2_name not in ego_sensor:
                 continue
             stamps = np.array([int(p.stem) for p in images], dtype=np.int64)

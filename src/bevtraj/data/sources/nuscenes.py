@@ -32,6 +32,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from bevtraj.conventions import CAMERA_NAMES, KEYFRAME_STRIDE, AgentType
+from bevtraj.data import inputs
 from bevtraj.data.resample import interpolate_keyframes
 from bevtraj.data.schema import CameraFrame, DataError, NDArray, Scene, SensorFrame, Window
 from bevtraj.data.sources.av2_io import quat_to_matrix
@@ -327,6 +328,14 @@ class _SensorFrames(Mapping[int, SensorFrame]):
 
     def __contains__(self, step: object) -> bool:
         return step in self._samples
+
+    def inputs_at(self, step: int) -> frozenset[str]:
+        """The sensor inputs of ``step`` without reading them (see :mod:`bevtraj.data.inputs`)."""
+        sample = self._samples.get(step)
+        if sample is None:
+            return frozenset()
+        cameras = self._source.cameras and any(name in sample["data"] for name in CAMERA_NAMES)
+        return frozenset((inputs.LIDAR, inputs.CAMERAS) if cameras else (inputs.LIDAR,))
 
     def __getitem__(self, step: int) -> SensorFrame:
         return self._source.sensor_frame(self._samples[step])

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from bevtraj.conventions import DT
+from bevtraj.data.inputs import CAMERAS, LIDAR
 from bevtraj.data.schema import CameraFrame, DataError, Scene, SensorFrame
 from bevtraj.data.sources.sim.config import WorldConfig
 
@@ -75,6 +76,15 @@ class _LazySensors(Mapping[int, SensorFrame]):
         state = self.__dict__.copy()
         state["_frames"] = {}
         return state
+
+    def __contains__(self, t: object) -> bool:
+        return t in self.steps
+
+    def inputs_at(self, t: int) -> frozenset[str]:
+        """The sensor inputs of step ``t`` without decoding it (see :mod:`bevtraj.data.inputs`)."""
+        if t not in self.steps:
+            return frozenset()
+        return frozenset((LIDAR, CAMERAS) if self.cams is not None else (LIDAR,))
 
     def __getitem__(self, t: int) -> SensorFrame:
         frame = self._frames.get(t)
