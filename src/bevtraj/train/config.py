@@ -116,6 +116,8 @@ class TrainConfig:
         sensor_cache_frames: Frames the frozen-BEV cache keeps in memory.
         resume: Checkpoint to resume from, or ``last`` (the run folder's last.ckpt; a fresh
             start when there is none).
+        overwrite: Start afresh in a run folder that holds an earlier run's checkpoints, deleting
+            them (without it, and without ``resume``, such a folder is refused).
     """
 
     seed: int = 0
@@ -142,6 +144,7 @@ class TrainConfig:
     out_dir: str = "runs"
     name: str = "bevtraj"
     resume: str | None = None
+    overwrite: bool = False
     sensor_init: str | None = None
     freeze_sensor: bool = False
     sensor_cache_frames: int = 4096

@@ -28,7 +28,10 @@ import torch
 from lightning.pytorch.callbacks import Callback, ModelCheckpoint, TQDMProgressBar
 from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 from lightning.pytorch.strategies import DDPStrategy
+from lightning.pytorch.utilities.exceptions import MisconfigurationException
 
+from bevtraj.checks import check_output_dir
+from bevtraj.errors import InputError
 from bevtraj.train.checkpoint import (
     AtomicCheckpointIO,
     CheckpointError,
@@ -190,7 +193,18 @@ def build_trainer(
             CSVLogger(save_dir=str(run_dir), name="csv", version=""),
         ]
     strategy, plugins = build_strategy(tc)
-    trainer = pl.Trainer(
+    try:
+        trainer = _trainer(cfg, strategy, plugins, all_callbacks, logger)
+    except MisconfigurationException as err:
+        raise ConfigError(f"train.accelerator / devices / strategy: {err}") from None
+    return trainer, best
+
+
+def _trainer(
+    cfg: ExperimentConfig, strategy: Any, plugins: list[Any], callbacks: list[Callback], logger: Any
+) -> pl.Trainer:
+    tc = cfg.train
+    return pl.Trainer(
         accelerator=tc.accelerator,
         devices=parse_devices(tc.devices),
         num_nodes=tc.num_nodes,
@@ -213,15 +227,55 @@ def build_trainer(
         num_sanity_val_steps=tc.num_sanity_val_steps,
         sync_batchnorm=tc.sync_batchnorm and _is_multi_process(tc),
         use_distributed_sampler=False,  # the data module's ResumableSampler is already distributed
-        callbacks=all_callbacks,
+        callbacks=callbacks,
         logger=logger,
         default_root_dir=str(cfg.run_dir()),
     )
-    return trainer, best
 
 
 def _limit(value: float) -> float | int:
     return int(value) if value > 1 else float(value)
+
+
+def check_run_folder(cfg: ExperimentConfig) -> None:
+    """Refuse to start a fresh run over an earlier run's checkpoints (``train.resume`` / ``overwrite``).
+
+    Also refuses a run folder that could not be created, and an accelerator this machine lacks,
+    before anything is built.
+
+    Raises:
+        ConfigError: The run folder holds checkpoints and neither ``train.resume`` nor
+            ``train.overwrite`` is set, or the folder / accelerator is unusable.
+    """
+    run_dir = cfg.run_dir()
+    try:
+        check_output_dir(run_dir, "train.out_dir / train.name")
+    except InputError as err:
+        raise ConfigError(str(err)) from None
+    check_accelerator(cfg.train.accelerator)
+    if cfg.train.resume is not None:
+        return
+    earlier = sorted(cfg.checkpoint_dir().glob("*.ckpt"))
+    if not earlier:
+        return
+    if cfg.train.overwrite:
+        for path in earlier:
+            path.unlink()
+        return
+    raise ConfigError(
+        f"run folder {run_dir} already holds an earlier run's checkpoints "
+        f"({', '.join(p.name for p in earlier)}); resume it with train.resume=last, replace it with "
+        "train.overwrite=true, or choose another train.name"
+    )
+
+
+def check_accelerator(accelerator: str) -> None:
+    """Refuse ``train.accelerator`` ``gpu`` / ``cuda`` / ``mps`` on a machine without one."""
+    name = str(accelerator).lower()
+    if name in ("gpu", "cuda") and not torch.cuda.is_available():
+        raise ConfigError(f"train.accelerator={accelerator}: CUDA is not available on this machine")
+    if name == "mps" and not torch.backends.mps.is_available():
+        raise ConfigError(f"train.accelerator={accelerator}: MPS is not available on this machine")
 
 
 def resolve_resume(cfg: ExperimentConfig) -> Path | None:
@@ -273,7 +327,8 @@ def fit(
     callbacks: Sequence[Callback] = (),
     loggers: bool = True,
 ) -> FitResult:
-    """Train ``cfg`` (or resume it); checks the resume checkpoint before anything is built.
+    """Train ``cfg`` (or resume it); checks the run folder and the resume checkpoint before anything
+    is built (:func:`check_run_folder`: an earlier run is never overwritten by accident).
 
     Args:
         cfg: The experiment configuration.
@@ -285,6 +340,7 @@ def fit(
     Returns:
         Paths of the best and last checkpoints and the trained module.
     """
+    check_run_folder(cfg)
     resume = resolve_resume(cfg)
     pl.seed_everything(cfg.train.seed, workers=True, verbose=False)
     if model is None:
@@ -315,4 +371,12 @@ def fit(
     )
 
 
-__all__ = ["CheckpointError", "FitResult", "RNGStateCallback", "build_trainer", "fit", "resolve_resume"]
+__all__ = [
+    "CheckpointError",
+    "FitResult",
+    "RNGStateCallback",
+    "build_trainer",
+    "check_run_folder",
+    "fit",
+    "resolve_resume",
+]
