@@ -15,7 +15,9 @@ from pathlib import Path
 from typing import Any
 
 from bevtraj.baselines import CTRV, ConstantVelocity
+from bevtraj.checks import check_output_file, device, int_at_least
 from bevtraj.data.sources.base import make_source, parse_source_options, source_names
+from bevtraj.errors import InputError
 from bevtraj.prediction import Predictor
 
 PredictorFactory = Callable[[argparse.Namespace], Predictor]
@@ -24,7 +26,9 @@ PredictorFactory = Callable[[argparse.Namespace], Predictor]
 def _checkpoint_predictor(args: argparse.Namespace) -> Predictor:
     from bevtraj.train.predictor import CheckpointPredictor
 
-    return CheckpointPredictor(args.checkpoint)
+    if args.checkpoint is None:
+        raise InputError("--model checkpoint needs --checkpoint CKPT")
+    return CheckpointPredictor(args.checkpoint, args.device)
 
 
 PREDICTORS: dict[str, PredictorFactory] = {
@@ -68,17 +72,23 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     parser.add_argument("--protocol", default="all", choices=PROTOCOL_CHOICES, help="metric protocol")
     parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the results here")
-    parser.add_argument("--batch-size", type=int, default=64, metavar="N", help="windows per batch")
-    parser.add_argument("--num-workers", type=int, default=0, metavar="N", help="data loader workers")
+    parser.add_argument(
+        "--batch-size", type=int_at_least(1), default=64, metavar="N", help="windows per batch"
+    )
+    parser.add_argument(
+        "--num-workers", type=int_at_least(0), default=0, metavar="N", help="data loader workers"
+    )
+    parser.add_argument("--device", type=device, default="cpu", help="torch device (cpu, cuda, cuda:1 ...)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     parser.set_defaults(func=run)
     return parser
 
 
 def run(args: argparse.Namespace) -> int:
-    from bevtraj.data.schema import DataError
     from bevtraj.eval.evaluate import PROTOCOLS, evaluate
 
+    if args.json is not None:
+        check_output_file(args.json, "--json")
     source_options: dict[str, Any] = {}
     if args.checkpoint is not None:
         from bevtraj.train.predictor import checkpoint_data_defaults
@@ -87,18 +97,11 @@ def run(args: argparse.Namespace) -> int:
     source_options.update(parse_source_options(args.source_option))
     missing = [f"--{name}" for name in ("source", "split", "model") if getattr(args, name) is None]
     if missing:
-        raise DataError(f"missing {', '.join(missing)} (or give --checkpoint CKPT)")
+        raise InputError(f"missing {', '.join(missing)} (or give --checkpoint CKPT)")
     if args.model not in PREDICTORS:
-        raise DataError(f"unknown --model {args.model!r}; known models: {', '.join(sorted(PREDICTORS))}")
-    if args.batch_size < 1:
-        raise DataError(f"--batch-size must be >= 1, got {args.batch_size}")
+        raise InputError(f"unknown --model {args.model!r}; known models: {', '.join(sorted(PREDICTORS))}")
     protocols = PROTOCOLS if args.protocol == "all" else (args.protocol,)
-    try:
-        source = make_source(args.source, args.root, **source_options)
-    except TypeError as err:
-        if args.root is None:
-            raise DataError(f"source {args.source!r} needs --root DIR ({err})") from None
-        raise DataError(f"source {args.source!r}: bad --source-option ({err})") from None
+    source = make_source(args.source, args.root, **source_options)
     source.check_split(args.split)
     predictor = PREDICTORS[args.model](args)
     results = evaluate(
@@ -109,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
         batch_size=args.batch_size,
         progress=not args.no_progress,
         num_workers=args.num_workers,
+        device=args.device,
     )
     results = {
         "source": args.source,
@@ -119,17 +123,20 @@ def run(args: argparse.Namespace) -> int:
     }
     print(format_results(results))
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(results, indent=2) + "\n")
+        from bevtraj.train.checkpoint import atomic_write_text
+
+        atomic_write_text(args.json, json.dumps(results, indent=2) + "\n")
         print(f"wrote {args.json}", file=sys.stderr)
     return 0
 
 
 def format_results(results: dict[str, Any]) -> str:
     """A readable table: one header + value row per protocol, then the slices."""
+    skipped = results.get("num_skipped_scenes", 0)
     lines = [
         f"model {results.get('model', '?')} | {results.get('source', '?')} {results.get('split', '?')} | "
         f"{results['num_scored']} scored of {results['num_windows']} windows"
+        + (f" | {skipped} unreadable scene(s) skipped (see the warning)" if skipped else "")
     ]
     lines += _table(results["protocols"])
     for name, part in results.get("slices", {}).items():

@@ -6,8 +6,9 @@ The file format is documented in docs/predictions.md.
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
+
+from bevtraj.checks import check_output_file, device, int_at_least
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -25,26 +26,23 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser.add_argument("--source", default=None, help="dataset adapter (default: the checkpoint's)")
     parser.add_argument("--root", default=None, help="dataset folder (default: the checkpoint's)")
     parser.add_argument("--split", default=None, help="split (default: the checkpoint's validation split)")
-    parser.add_argument("--batch-size", type=int, default=32, metavar="N", help="windows per batch")
-    parser.add_argument("--max-samples", type=int, default=None, metavar="N", help="only the first N windows")
-    parser.add_argument("--device", default="cpu", help="torch device (cpu, cuda, cuda:1 ...)")
+    parser.add_argument(
+        "--batch-size", type=int_at_least(1), default=32, metavar="N", help="windows per batch"
+    )
+    parser.add_argument(
+        "--max-samples", type=int_at_least(1), default=None, metavar="N", help="only the first N windows"
+    )
+    parser.add_argument("--device", type=device, default="cpu", help="torch device (cpu, cuda, cuda:1 ...)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(func=run)
     return parser
 
 
 def run(args: argparse.Namespace) -> int:
-    from bevtraj.data.schema import DataError
-    from bevtraj.train.checkpoint import CheckpointError
     from bevtraj.train.predictor import CheckpointPredictor, dataset_for, write_predictions
 
-    if args.batch_size < 1:
-        raise DataError(f"--batch-size must be >= 1, got {args.batch_size}")
-    try:
-        predictor = CheckpointPredictor(args.checkpoint, args.device)
-    except CheckpointError as err:
-        print(f"bevtraj predict: error: {err}", file=sys.stderr)
-        return 2
+    check_output_file(args.out, "--out", (".npz",))
+    predictor = CheckpointPredictor(args.checkpoint, args.device)
     dataset, source, split = dataset_for(predictor, args.source, args.root, args.split, args.max_samples)
     count = write_predictions(
         predictor,

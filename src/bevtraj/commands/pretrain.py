@@ -10,6 +10,10 @@ import torch
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from bevtraj.checks import check_output_file, device, int_at_least, positive_float
+from bevtraj.data.sources.base import source_names
+from bevtraj.errors import InputError
+
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser = sub.add_parser(
@@ -19,13 +23,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "against the source's BEV label rasters; prints the per-class IoU after every epoch and writes "
         "a checkpoint plus PNG plots beside it.",
     )
-    parser.add_argument("--source", default="sim", help="data source (default: sim)")
+    parser.add_argument("--source", default="sim", choices=source_names(), help="data source (default: sim)")
     parser.add_argument("--root", default=None, help="source root / cache folder")
     parser.add_argument("--preset", default="tiny", choices=("tiny", "paper"), help="encoder sizes")
     parser.add_argument("--mode", default=None, choices=("fused", "lidar", "camera"), help="encoder mode")
-    parser.add_argument("--epochs", type=int, default=1)
-    parser.add_argument("--batch-size", type=int, default=2)
-    parser.add_argument("--lr", type=float, default=1e-3, help="peak learning rate (AdamW)")
+    parser.add_argument("--epochs", type=int_at_least(1), default=1)
+    parser.add_argument("--batch-size", type=int_at_least(1), default=2)
+    parser.add_argument("--lr", type=positive_float, default=1e-3, help="peak learning rate (AdamW)")
     parser.add_argument(
         "--source-option",
         "--source-opt",
@@ -37,12 +41,19 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     parser.add_argument("--train-split", default="train")
     parser.add_argument("--val-split", default="val")
-    parser.add_argument("--max-frames", type=int, default=None, help="cap the sensor frames per split")
-    parser.add_argument("--num-workers", type=int, default=0)
+    parser.add_argument(
+        "--max-frames", type=int_at_least(1), default=None, help="cap the sensor frames per split"
+    )
+    parser.add_argument("--num-workers", type=int_at_least(0), default=0)
     parser.add_argument("--loss", default="focal", choices=("focal", "bce"))
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--device", default="cpu")
-    parser.add_argument("--out", required=True, help="checkpoint path (CKPT); plots go beside it")
+    parser.add_argument("--seed", type=int_at_least(0), default=0)
+    parser.add_argument("--device", type=device, default="cpu", help="torch device (cpu, cuda, cuda:1 ...)")
+    parser.add_argument(
+        "--out", type=Path, required=True, help="checkpoint path (CKPT.ckpt); plots go beside it"
+    )
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace an existing --out checkpoint (refused otherwise)"
+    )
     parser.add_argument(
         "overrides",
         nargs="*",
@@ -60,8 +71,7 @@ def run(args: argparse.Namespace) -> int:
     from bevtraj.model.sensor_encoder.seg_head import CLASS_NAMES
     from bevtraj.train.pretrain import PretrainConfig, frame_loader, plot_history, plot_prediction, pretrain
 
-    if args.epochs < 1 or args.batch_size < 1:
-        raise DataError(f"--epochs and --batch-size must be >= 1, got {args.epochs}, {args.batch_size}")
+    out = check_pretrain_out(args.out, args.overwrite)
     base = OmegaConf.structured(sensor_encoder_preset(args.preset))
     if args.mode:
         base.mode = args.mode
@@ -86,6 +96,7 @@ def run(args: argparse.Namespace) -> int:
             args.num_workers,
             args.seed,
             source_options,
+            encoder_cfg.mode,
         )
         for split, shuffle in ((args.train_split, True), (args.val_split, False))
     )
@@ -101,12 +112,29 @@ def run(args: argparse.Namespace) -> int:
             f"IoU {ious}  mean {_fmt(metrics['val_mean_iou'])}"
         )
 
-    result = pretrain(cfg, train, val, out=args.out, device=args.device, on_epoch=report)
-    out = Path(args.out)
-    curve = plot_history(result.history, out.with_suffix(".iou.png"))
-    sample = plot_prediction(result.model, next(iter(val)).to(args.device), out.with_suffix(".pred.png"))
+    result = pretrain(cfg, train, val, out=out, device=args.device, on_epoch=report)
+    curve_path, sample_path = plot_paths(out)
+    curve = plot_history(result.history, curve_path)
+    sample = plot_prediction(result.model, next(iter(val)).to(args.device), sample_path)
     print(f"checkpoint {out}\nplots {curve} {sample}")
     return 0
+
+
+def check_pretrain_out(out: Path, overwrite: bool) -> Path:
+    """Refuse an unwritable ``--out``, and an existing one (an earlier pre-training) unless ``overwrite``."""
+    check_output_file(out, "--out", (".ckpt", ".pt", ".pth"))
+    for path in (out, *plot_paths(out)):
+        check_output_file(path, "--out")
+    if out.exists() and not overwrite:
+        raise InputError(
+            f"--out {out}: the file exists (an earlier pre-training?); pass --overwrite to replace it"
+        )
+    return out
+
+
+def plot_paths(out: Path) -> tuple[Path, Path]:
+    """The IoU-curve and prediction PNGs written beside the checkpoint."""
+    return out.with_suffix(".iou.png"), out.with_suffix(".pred.png")
 
 
 def _fmt(value: float) -> str:

@@ -7,24 +7,31 @@ from pathlib import Path
 
 import numpy as np
 
+from bevtraj.checks import check_output_dir, check_output_file, int_at_least
+from bevtraj.errors import InputError
+
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    from bevtraj.data.sources.sim.config import LAYOUTS, PRESETS
+
     parser = sub.add_parser("sim", help="embedded multi-sensor driving world: generate scenes, preview one")
     actions = parser.add_subparsers(dest="sim_command", metavar="ACTION")
     gen = actions.add_parser("generate", help="generate scenes into the on-disk cache")
     gen.add_argument("--root", type=Path, required=True, help="cache folder")
-    gen.add_argument("--train", type=int, default=200, help="train scenes")
-    gen.add_argument("--val", type=int, default=40, help="val scenes")
-    gen.add_argument("--test", type=int, default=40, help="test scenes")
-    gen.add_argument("--preset", default="default", help="world config preset: default, demo, tiny")
-    gen.add_argument("--workers", type=int, default=2, help="worker processes")
+    gen.add_argument("--train", type=int_at_least(0), default=200, help="train scenes")
+    gen.add_argument("--val", type=int_at_least(0), default=40, help="val scenes")
+    gen.add_argument("--test", type=int_at_least(0), default=40, help="test scenes")
+    gen.add_argument("--preset", default="default", choices=PRESETS, help="world config preset")
+    gen.add_argument("--workers", type=int_at_least(1), default=2, help="worker processes")
     gen.set_defaults(func=run_generate)
     prev = actions.add_parser("preview", help="draw one scene: BEV (LiDAR, labels, tracks) and 6 cameras")
-    prev.add_argument("--seed", type=int, default=0, help="scene seed")
+    prev.add_argument("--seed", type=int_at_least(0), default=0, help="scene seed")
     prev.add_argument("--out", type=Path, required=True, help="output PNG")
-    prev.add_argument("--preset", default="default", help="world config preset")
-    prev.add_argument("--step", type=int, default=-1, help="sensor step (default: the second one)")
-    prev.add_argument("--layout", default=None, help="force one road layout (e.g. roundabout, cross)")
+    prev.add_argument("--preset", default="default", choices=PRESETS, help="world config preset")
+    prev.add_argument(
+        "--step", type=int_at_least(0), default=None, help="sensor step (default: the second sensor step)"
+    )
+    prev.add_argument("--layout", default=None, choices=LAYOUTS, help="force one road layout")
     prev.set_defaults(func=run_preview)
     parser.set_defaults(func=lambda args: parser.print_help() or 2)
     return parser
@@ -34,6 +41,7 @@ def run_generate(args: argparse.Namespace) -> int:
     from bevtraj.data.sources.sim.config import WorldConfig
     from bevtraj.data.sources.sim.source import SimSource
 
+    check_output_dir(args.root, "--root")
     source = SimSource(
         root=args.root,
         num_scenes={"train": args.train, "val": args.val, "test": args.test},
@@ -50,14 +58,15 @@ def run_preview(args: argparse.Namespace) -> int:
     from bevtraj.data.sources.sim.config import WorldConfig
     from bevtraj.data.sources.sim.world import build_world
 
+    check_output_file(args.out, "--out", (".png",))
     cfg = WorldConfig.preset(args.preset)
     if args.layout:
         cfg = cfg.with_updates(layouts=(args.layout,))
-    world = build_world(args.seed, cfg)
     steps = cfg.sensor_steps()
-    t = steps[min(1, len(steps) - 1)] if args.step < 0 else args.step
-    if not 0 <= t < cfg.num_steps - 1:
-        raise ValueError(f"--step {t} outside 0..{cfg.num_steps - 2}")
+    t = steps[min(1, len(steps) - 1)] if args.step is None else args.step
+    if not t < cfg.num_steps - 1:
+        raise InputError(f"--step {t}: outside 0..{cfg.num_steps - 2} (preset {args.preset!r} scenes)")
+    world = build_world(args.seed, cfg)
     draw_preview(world, t, args.out)
     print(f"wrote {args.out} (seed {args.seed}, step {t}, {world.network.layout}, tags {sorted(world.tags)})")
     return 0

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -13,7 +12,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         description=(
             "Train BEVTraj. CONFIG is a packaged config name or a YAML path; key=value overrides follow "
             "(e.g. train.max_epochs=3 data.batch_size=4 train.devices=4). The resolved config is checked "
-            "before anything starts and saved beside the checkpoints. Resume with train.resume=last."
+            "before anything starts and saved beside the checkpoints. Resume with train.resume=last; a run "
+            "folder that already holds checkpoints is refused unless train.resume or train.overwrite=true "
+            "is given."
         ),
     )
     parser.add_argument("config", help="packaged config name or YAML file")
@@ -24,20 +25,15 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bevtraj.train.checkpoint import CheckpointError
-    from bevtraj.train.config import ConfigError, load_config, to_yaml
+    from bevtraj.train.config import load_config, to_yaml
 
-    try:
-        cfg = load_config(args.config, args.overrides)
-        if args.print_config:
-            print(to_yaml(cfg), end="")
-            return 0
-        from bevtraj.train.trainer import fit
+    cfg = load_config(args.config, args.overrides)
+    if args.print_config:
+        print(to_yaml(cfg), end="")
+        return 0
+    from bevtraj.train.trainer import fit
 
-        result = fit(cfg)
-    except (ConfigError, CheckpointError) as err:
-        print(f"bevtraj train: error: {err}", file=sys.stderr)
-        return 2
+    result = fit(cfg)
     print(f"run folder   {result.run_dir}")
     print(f"last         {result.last_checkpoint}")
     score = "n/a" if result.best_score is None else f"{result.best_score:.4f}"
