@@ -84,6 +84,7 @@ def run_comparison(
         f"data.root={out / 'world'}",
         f"train.out_dir={out / 'runs'}",
         f"train.progress_bar={str(progress).lower()}",
+        "train.overwrite=true",  # a demo re-run retrains its own runs (training refuses that otherwise)
         *overrides,
     ]
     cfg_bev = load_config(config, [*base, "train.name=bevtraj"])
