@@ -27,6 +27,11 @@ from bevtraj.errors import InputError
 NDArray = npt.NDArray[Any]
 
 
+MAX_COORDINATE_M = 1e8
+"""Largest world coordinate accepted (100,000 km): beyond it positions are not metres in a local frame
+and float arithmetic would silently lose the motion (a track at 1e308 m scores a perfect 0)."""
+
+
 class DataError(InputError):
     """Bad input data: the message names the file or scene and what is wrong."""
 
@@ -138,6 +143,13 @@ class Scene:
         valid = np.asarray(self.valid, dtype=bool)
         if not np.isfinite(self.positions[valid]).all() or not np.isfinite(self.headings[valid]).all():
             raise DataError(f"{where}: NaN or inf in a valid position or heading")
+        far = np.abs(np.where(valid[..., None], self.positions, 0.0)).max(axis=(1, 2), initial=0.0)
+        if (far > MAX_COORDINATE_M).any():
+            row = int(np.argmax(far))
+            raise DataError(
+                f"{where}: agent {self.agent_ids[row]!r} has a valid position {far[row]:.3g} m from the "
+                f"origin (more than {MAX_COORDINATE_M:.0e} m; not metres in a local frame?)"
+            )
         if not np.isfinite(self.sizes).all() or (self.sizes < 0).any():
             raise DataError(f"{where}: sizes must be finite and non-negative")
         if t > 1 and not (np.diff(self.timestamps) > 0).all():

@@ -198,19 +198,22 @@ def parse_scenario(data: Any, path: Path, name: str | None = None) -> Scene:
     if problems:
         detail = ", ".join(f"{count} {what}" for what, count in sorted(problems.items()))
         warnings.warn(f"{path}: {detail}", stacklevel=2)
-    return Scene(
-        name=scene_id,
-        source="scenarionet",
-        timestamps=timestamps,
-        agent_ids=tuple(ids),
-        agent_types=np.array([r[0] for r in rows], dtype=np.int64),
-        sizes=sizes,
-        positions=np.stack([r[1] for r in rows]),
-        headings=np.stack([r[2] for r in rows]),
-        valid=np.stack([r[3] for r in rows]),
-        ego_index=ego,
-        keyframe=keyframe,
-    )
+    try:
+        return Scene(
+            name=scene_id,
+            source="scenarionet",
+            timestamps=timestamps,
+            agent_ids=tuple(ids),
+            agent_types=np.array([r[0] for r in rows], dtype=np.int64),
+            sizes=sizes,
+            positions=np.stack([r[1] for r in rows]),
+            headings=np.stack([r[2] for r in rows]),
+            valid=np.stack([r[3] for r in rows]),
+            ego_index=ego,
+            keyframe=keyframe,
+        )
+    except DataError as err:
+        raise DataError(f"{path}: {err}") from None
 
 
 def _scenario_length(data: dict[str, Any], meta: dict[str, Any], path: Path) -> int:
