@@ -81,7 +81,9 @@ def run(args: argparse.Namespace) -> int:
         assert isinstance(encoder_cfg, SensorEncoderConfig)
         encoder_cfg.validate()
     except (OmegaConfBaseException, ValueError) as err:
-        raise DataError(f"bad encoder config override: {str(err).splitlines()[0]}") from err
+        key = getattr(err, "full_key", None)
+        where = f" {key}" if key else ""
+        raise DataError(f"bad encoder config override{where}: {str(err).splitlines()[0]}") from err
     source_options = parse_source_options(args.source_option)
     cfg = PretrainConfig(encoder=encoder_cfg, epochs=args.epochs, lr=args.lr, loss=args.loss, seed=args.seed)
     torch.manual_seed(args.seed)

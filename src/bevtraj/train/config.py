@@ -313,6 +313,7 @@ def finalize(cfg: ExperimentConfig, where: str = "config") -> ExperimentConfig:
     checks: list[tuple[bool, str]] = [
         (cfg.data.batch_size >= 1, f"data.batch_size must be >= 1, got {cfg.data.batch_size}"),
         (cfg.data.num_workers >= 0, f"data.num_workers must be >= 0, got {cfg.data.num_workers}"),
+        ("root" not in cfg.data.options, "data.options.root: give the dataset folder as data.root"),
         (cfg.optim.lr > 0, f"optim.lr must be > 0, got {cfg.optim.lr}"),
         (0 <= cfg.optim.final_lr <= cfg.optim.lr, "optim.final_lr must be in [0, optim.lr]"),
         (cfg.optim.weight_decay >= 0, "optim.weight_decay must be >= 0"),

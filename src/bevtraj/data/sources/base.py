@@ -67,6 +67,8 @@ def parse_source_options(items: Sequence[str]) -> dict[str, Any]:
     for item in items:
         if "=" not in item:
             raise DataError(f"a source option wants KEY=VALUE, got {item!r}")
+        if item.partition("=")[0].strip() == "root":
+            raise DataError(f"--source-option {item}: give the dataset folder with --root")
     try:
         options = OmegaConf.to_container(OmegaConf.from_dotlist(list(items)))
     except OmegaConfBaseException as err:
@@ -79,7 +81,7 @@ def source_names() -> tuple[str, ...]:
     return tuple(_REGISTRY)
 
 
-def make_source(name: str, root: str | Path | None = None, **options: Any) -> Source:
+def make_source(name: str, /, root: str | Path | None = None, **options: Any) -> Source:
     """Build the adapter ``name`` (its module is imported on demand, so devkits stay optional).
 
     Raises:
