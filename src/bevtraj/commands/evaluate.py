@@ -90,10 +90,15 @@ def run(args: argparse.Namespace) -> int:
     if args.json is not None:
         check_output_file(args.json, "--json")
     source_options: dict[str, Any] = {}
+    predictor: Predictor | None = None
     if args.checkpoint is not None:
-        from bevtraj.train.predictor import checkpoint_data_defaults
+        from bevtraj.train.predictor import CheckpointPredictor, checkpoint_data_defaults
 
-        source_options = checkpoint_data_defaults(args)
+        config = None
+        if args.model in (None, "checkpoint"):  # read the checkpoint once, for the model and its data
+            trained = CheckpointPredictor(args.checkpoint, args.device)
+            predictor, config = trained, trained.config
+        source_options = checkpoint_data_defaults(args, config)
     source_options.update(parse_source_options(args.source_option))
     missing = [f"--{name}" for name in ("source", "split", "model") if getattr(args, name) is None]
     if missing:
@@ -103,7 +108,8 @@ def run(args: argparse.Namespace) -> int:
     protocols = PROTOCOLS if args.protocol == "all" else (args.protocol,)
     source = make_source(args.source, args.root, **source_options)
     source.check_split(args.split)
-    predictor = PREDICTORS[args.model](args)
+    if predictor is None:
+        predictor = PREDICTORS[args.model](args)
     results = evaluate(
         predictor,
         source,

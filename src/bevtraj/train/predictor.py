@@ -261,11 +261,17 @@ def read_predictions(path: str | Path) -> dict[str, np.ndarray]:
     return out
 
 
-def checkpoint_data_defaults(args: argparse.Namespace) -> dict[str, Any]:
+def checkpoint_data_defaults(
+    args: argparse.Namespace, config: ExperimentConfig | None = None
+) -> dict[str, Any]:
     """Fill ``bevtraj evaluate --checkpoint`` arguments from the checkpoint's data config.
 
     Sets ``args.model = "checkpoint"`` when unset, and ``args.source`` / ``args.root`` /
     ``args.split`` (the validation split) when they were not given.
+
+    Args:
+        args: The parsed ``evaluate`` arguments.
+        config: The checkpoint's configuration when it was read already (else it is read here).
 
     Returns:
         The source options to build it with (the checkpoint's, when its source is used).
@@ -273,8 +279,10 @@ def checkpoint_data_defaults(args: argparse.Namespace) -> dict[str, Any]:
     Raises:
         CheckpointError: When the checkpoint cannot be read.
     """
-    checkpoint = read_checkpoint(args.checkpoint)
-    data = from_dict(checkpoint_config(checkpoint, args.checkpoint), str(args.checkpoint)).data
+    if config is None:
+        checkpoint = read_checkpoint(args.checkpoint)
+        config = from_dict(checkpoint_config(checkpoint, args.checkpoint), str(args.checkpoint))
+    data = config.data
     if args.model is None:
         args.model = "checkpoint"
     same = args.source is None or args.source == data.source

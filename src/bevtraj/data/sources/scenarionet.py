@@ -17,6 +17,7 @@ them by backward differences.
 
 from __future__ import annotations
 
+import os
 import warnings
 from collections import Counter
 from pathlib import Path
@@ -358,17 +359,18 @@ def _summary_entries(summary_path: Path, root: Path) -> list[tuple[str, Path]]:
     if not isinstance(summary, dict) or not isinstance(mapping, dict):
         warnings.warn(f"ignoring {summary_path}: not a ScenarioNet summary dict", stacklevel=4)
         return []
-    inside = root.resolve()
+    inside = Path(os.path.normpath(root.absolute()))
     entries = []
     for file_name, meta in summary.items():
-        path = (folder / str(mapping.get(file_name, "")) / str(file_name)).resolve()
+        # Lexical: a "../" in the mapping leaves the root; a symlink the user placed inside it does not.
+        path = Path(os.path.normpath((folder / str(mapping.get(file_name, "")) / str(file_name)).absolute()))
         if not path.is_relative_to(inside):
             raise DataError(
                 f"{mapping_path}: maps {file_name!r} to {path}, outside the root {root}; refusing to read it"
             )
         scene_id = meta.get("id", meta.get("scenario_id")) if isinstance(meta, dict) else None
         if scene_id is not None:
-            entries.append((str(scene_id), path))
+            entries.append((str(scene_id), path.resolve()))
     return entries
 
 
