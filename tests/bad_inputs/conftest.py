@@ -8,9 +8,11 @@ skip without them).
 
 from __future__ import annotations
 
+import json
 import os
 import pickle
 import shutil
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -212,19 +214,27 @@ def nuscenes_devkit() -> str:
 
 
 @pytest.fixture(scope="session")
-def nuscenes_no_translation(real_data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The real nuScenes keyframe tables (tests/data/sources/nuscenes_tables.py) with one annotation
-    lacking its ``translation``."""
+def nuscenes_keyframe(real_data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The real nuScenes keyframe as a v1.0-mini table set (tests/data/sources/nuscenes_tables.py)."""
     pytest.importorskip("nuscenes")
-    import json
-    import sys
-
     sys.path.insert(0, str(Path(__file__).parents[1] / "data" / "sources"))
     import nuscenes_tables
 
     root = tmp_path_factory.mktemp("nuscenes")
     nuscenes_tables.build(real_data, root)
-    table = root / nuscenes_tables.VERSION / "sample_annotation.json"
+    return root
+
+
+@pytest.fixture(scope="session")
+def nuscenes_no_translation(nuscenes_keyframe: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """:func:`nuscenes_keyframe` with one annotation lacking its ``translation``."""
+    root = tmp_path_factory.mktemp("nuscenes_bad")
+    for path in nuscenes_keyframe.iterdir():
+        if path.name == "v1.0-mini":
+            shutil.copytree(path, root / path.name)
+        else:
+            os.symlink(path, root / path.name)
+    table = root / "v1.0-mini" / "sample_annotation.json"
     records = json.loads(table.read_text())
     del records[0]["translation"]
     table.write_text(json.dumps(records))

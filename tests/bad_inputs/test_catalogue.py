@@ -317,6 +317,14 @@ CHECKPOINTS = [
         fixtures=("av2_root",),
     ),
     case(
+        "evaluate-fused-checkpoint-on-nuscenes-keyframe",
+        "evaluate --no-progress --checkpoint {fused_ckpt} --source nuscenes --root {nuscenes_keyframe} "
+        "--split mini_train",
+        "nuscenes/mini_train: none of its 32 windows",
+        "32 without lidar, 32 without cameras",
+        fixtures=("nuscenes_keyframe",),
+    ),
+    case(
         "predict-fused-checkpoint-without-sensors",
         "predict --no-progress --checkpoint {fused_ckpt} --out {out}/p.npz",
         "scenarionet/mini_val",
