@@ -125,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
 def check_pretrain_out(out: Path, overwrite: bool) -> Path:
     """Refuse an unwritable ``--out``, and an existing one (an earlier pre-training) unless ``overwrite``."""
     check_output_file(out, "--out", (".ckpt", ".pt", ".pth"))
-    for path in (out, *plot_paths(out)):
+    for path in plot_paths(out):
         check_output_file(path, "--out")
     if out.exists() and not overwrite:
         raise InputError(

@@ -25,15 +25,20 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bevtraj.train.config import load_config, to_yaml
+    from bevtraj.train.config import ConfigError, load_config, to_yaml
 
     cfg = load_config(args.config, args.overrides)
     if args.print_config:
         print(to_yaml(cfg), end="")
         return 0
+    from lightning.fabric.utilities.exceptions import MisconfigurationException
+
     from bevtraj.train.trainer import fit
 
-    result = fit(cfg)
+    try:
+        result = fit(cfg)
+    except MisconfigurationException as err:  # e.g. more devices than this machine has
+        raise ConfigError(f"Lightning refused the training setup (train.*): {err}") from None
     print(f"run folder   {result.run_dir}")
     print(f"last         {result.last_checkpoint}")
     score = "n/a" if result.best_score is None else f"{result.best_score:.4f}"

@@ -28,7 +28,6 @@ import torch
 from lightning.pytorch.callbacks import Callback, ModelCheckpoint, TQDMProgressBar
 from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 from lightning.pytorch.strategies import DDPStrategy
-from lightning.pytorch.utilities.exceptions import MisconfigurationException
 
 from bevtraj.checks import check_output_dir
 from bevtraj.errors import InputError
@@ -193,18 +192,7 @@ def build_trainer(
             CSVLogger(save_dir=str(run_dir), name="csv", version=""),
         ]
     strategy, plugins = build_strategy(tc)
-    try:
-        trainer = _trainer(cfg, strategy, plugins, all_callbacks, logger)
-    except MisconfigurationException as err:
-        raise ConfigError(f"train.accelerator / devices / strategy: {err}") from None
-    return trainer, best
-
-
-def _trainer(
-    cfg: ExperimentConfig, strategy: Any, plugins: list[Any], callbacks: list[Callback], logger: Any
-) -> pl.Trainer:
-    tc = cfg.train
-    return pl.Trainer(
+    trainer = pl.Trainer(
         accelerator=tc.accelerator,
         devices=parse_devices(tc.devices),
         num_nodes=tc.num_nodes,
@@ -227,10 +215,11 @@ def _trainer(
         num_sanity_val_steps=tc.num_sanity_val_steps,
         sync_batchnorm=tc.sync_batchnorm and _is_multi_process(tc),
         use_distributed_sampler=False,  # the data module's ResumableSampler is already distributed
-        callbacks=callbacks,
+        callbacks=all_callbacks,
         logger=logger,
         default_root_dir=str(cfg.run_dir()),
     )
+    return trainer, best
 
 
 def _limit(value: float) -> float | int:
@@ -371,12 +360,4 @@ def fit(
     )
 
 
-__all__ = [
-    "CheckpointError",
-    "FitResult",
-    "RNGStateCallback",
-    "build_trainer",
-    "check_run_folder",
-    "fit",
-    "resolve_resume",
-]
+__all__ = ["CheckpointError", "FitResult", "RNGStateCallback", "build_trainer", "fit", "resolve_resume"]
