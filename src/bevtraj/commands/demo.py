@@ -129,6 +129,7 @@ def run_comparison(
         f"data.root={out / 'world'}",
         f"train.out_dir={out / 'runs'}",
         f"train.progress_bar={str(progress).lower()}",
+        "train.overwrite=true",  # a demo re-run retrains its own runs (training refuses that otherwise)
         *overrides,
     ]
     sensor_ckpt = out / "pretrain" / PRETRAIN_FILE

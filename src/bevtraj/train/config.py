@@ -25,6 +25,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from bevtraj.baselines.mlp import MLPConfig
 from bevtraj.conventions import MAX_AGENTS
+from bevtraj.errors import InputError
 from bevtraj.model.config import LOSS_RECIPES, ModelConfig, loss_preset, model_preset, resolve
 from bevtraj.model.sensor_encoder.config import SensorEncoderConfig, sensor_encoder_preset
 from bevtraj.train.checkpoint import atomic_write_text
@@ -38,7 +39,7 @@ CONFIG_FILE = "config.yaml"
 """Name of the resolved config written beside the checkpoints."""
 
 
-class ConfigError(ValueError):
+class ConfigError(InputError):
     """A config file or override that does not fit :class:`ExperimentConfig`."""
 
 
@@ -117,6 +118,8 @@ class TrainConfig:
         sensor_cache_frames: Frames the frozen-BEV cache keeps in memory.
         resume: Checkpoint to resume from, or ``last`` (the run folder's last.ckpt; a fresh
             start when there is none).
+        overwrite: Start afresh in a run folder that holds an earlier run's checkpoints, deleting
+            them (without it, and without ``resume``, such a folder is refused).
     """
 
     seed: int = 0
@@ -144,6 +147,7 @@ class TrainConfig:
     out_dir: str = "runs"
     name: str = "bevtraj"
     resume: str | None = None
+    overwrite: bool = False
     sensor_init: str | None = None
     freeze_sensor: bool = False
     sensor_cache_frames: int = 4096
@@ -312,6 +316,7 @@ def finalize(cfg: ExperimentConfig, where: str = "config") -> ExperimentConfig:
     checks: list[tuple[bool, str]] = [
         (cfg.data.batch_size >= 1, f"data.batch_size must be >= 1, got {cfg.data.batch_size}"),
         (cfg.data.num_workers >= 0, f"data.num_workers must be >= 0, got {cfg.data.num_workers}"),
+        ("root" not in cfg.data.options, "data.options.root: give the dataset folder as data.root"),
         (cfg.optim.lr > 0, f"optim.lr must be > 0, got {cfg.optim.lr}"),
         (0 <= cfg.optim.final_lr <= cfg.optim.lr, "optim.final_lr must be in [0, optim.lr]"),
         (cfg.optim.weight_decay >= 0, "optim.weight_decay must be >= 0"),
