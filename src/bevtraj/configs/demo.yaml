@@ -11,6 +11,7 @@ data:
     config: demo            # the world's cheap-sensor preset
     workers: 2
   batch_size: 16
+  group_by_frame: true      # a batch holds all targets of ~4 sensor frames: each BEV is computed once
   cache_size: 128           # the whole demo world stays decoded in memory
   max_val_samples: 192      # the learning-curve validation; the demo scores the whole split
 optim:

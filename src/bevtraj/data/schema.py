@@ -317,6 +317,41 @@ class Batch:
             )
         return Batch(**moved)
 
+    def select(self, index: torch.Tensor) -> Batch:
+        """The samples ``index`` (a (M,) int64 tensor) as a batch of M, metadata included."""
+        rows = [int(i) for i in index.tolist()]
+        picked: dict[str, Any] = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, torch.Tensor):
+                picked[f.name] = value.index_select(0, index.to(value.device))
+            elif isinstance(value, list) and len(value) == self.batch_size:
+                picked[f.name] = [value[i] for i in rows]
+            else:
+                picked[f.name] = value
+        return Batch(**picked)
+
+    def frame_index(self) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """Windows that share a sensor frame (same scene and time): ``(first, frames)``.
+
+        ``first`` (F,) is the first window of each distinct frame, ``frames`` (B,) the frame of every
+        window, so ``first[frames]`` is a window of the same frame as each window. None when every
+        window has its own frame or the batch has no scene / time metadata.
+        """
+        b = self.batch_size
+        if len(self.scenes) != b or len(self.time_indices) != b:
+            return None
+        seen: dict[tuple[str, int], int] = {}
+        keys = zip(self.scenes, self.time_indices, strict=True)
+        frames = [seen.setdefault((s, int(t)), len(seen)) for s, t in keys]
+        if len(seen) == b:
+            return None
+        first = [0] * len(seen)
+        for i in reversed(range(b)):
+            first[frames[i]] = i
+        device = self.agents_past.device
+        return torch.tensor(first, device=device), torch.tensor(frames, device=device)
+
     def pin_memory(self) -> Batch:
         """Pinned copy, used by ``DataLoader(pin_memory=True)``."""
         pinned: dict[str, Any] = {}

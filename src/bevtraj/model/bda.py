@@ -38,6 +38,19 @@ class BDAOutput:
     locations: list[torch.Tensor]
     references: list[torch.Tensor]
 
+    def select(self, index: torch.Tensor) -> BDAOutput:
+        """Rows ``index`` (B,) of every field: the maps' tokens for each window that shares them."""
+
+        def pick(x: torch.Tensor) -> torch.Tensor:
+            return x.index_select(0, index)
+
+        return BDAOutput(
+            pick(self.tokens),
+            pick(self.positions_ego),
+            [pick(x) for x in self.locations],
+            [pick(x) for x in self.references],
+        )
+
 
 class BDALayer(nn.Module):
     """Self-attention, deformable cross-attention into the BEV, FFN; each with residual + LayerNorm."""

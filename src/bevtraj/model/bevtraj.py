@@ -60,10 +60,14 @@ class BEVTraj(nn.Module):
         """The resolved configuration as a plain dict (for checkpoints)."""
         return asdict(self.cfg)
 
-    def _bev(self, batch: Batch, bev: torch.Tensor | None) -> torch.Tensor:
-        name, from_batch = "bev", False  # batch fields were already checked for NaN / inf
+    def _bev(self, batch: Batch, bev: torch.Tensor | None, first: torch.Tensor | None) -> torch.Tensor:
+        """The BEV of every window, or with ``first`` (F,) of every distinct frame only."""
         if bev is None and self.sensor_encoder is not None:
-            bev, name = self.sensor_encoder(batch), "sensor_encoder output"
+            frames = batch if first is None else batch.select(first)  # encode each frame once
+            bev = self.sensor_encoder(frames)
+            validate_bev(bev, frames.batch_size, self.cfg.bev_channels, "sensor_encoder output")
+            return bev
+        name, from_batch = "bev", False  # batch fields were already checked for NaN / inf
         if bev is None and batch.bev_features is not None:
             bev, name, from_batch = batch.bev_features, "batch.bev_features", True
         if bev is None and batch.bev_labels is not None:
@@ -74,7 +78,7 @@ class BEVTraj(nn.Module):
                 "or batch.bev_labels (or set ModelConfig.use_bev False for the trajectory-only variant)"
             )
         validate_bev(bev, batch.batch_size, self.cfg.bev_channels, name, check_finite=not from_batch)
-        return bev
+        return bev if first is None else bev.index_select(0, first)
 
     def forward(self, batch: Batch, bev: torch.Tensor | None = None) -> Prediction:
         """Predict K trajectories for each target.
@@ -99,9 +103,12 @@ class BEVTraj(nn.Module):
         cfg = self.cfg
         validate_batch(batch, cfg.past_steps, cfg.future_steps)
         dtype = next(self.parameters()).dtype
-        enc_bev = dec_bev = None
+        enc_bev = dec_bev = frames = None
         if cfg.use_bev:
-            raw = self._bev(batch, bev).to(dtype)
+            # Windows of one sensor frame share its map: encode, reduce and aggregate it once.
+            shared = batch.frame_index()
+            first, frames = shared if shared is not None else (None, None)
+            raw = self._bev(batch, bev, first).to(dtype)
             # Channels-last once here: every deformable attention gathers per-cell channel vectors.
             if self.reduce:
                 enc_bev, dec_bev = (
@@ -110,7 +117,9 @@ class BEVTraj(nn.Module):
                 )
             else:
                 enc_bev = dec_bev = raw.contiguous(memory_format=torch.channels_last)
-        ctx = self.encoder(batch, enc_bev)
+            if frames is not None:
+                dec_bev = dec_bev.index_select(0, frames)  # the decoder reads it per window
+        ctx = self.encoder(batch, enc_bev, frames)
         pose = batch.target_to_ego.to(dtype)
         out = self.decoder(
             batch.agents_past[:, 0].to(dtype),

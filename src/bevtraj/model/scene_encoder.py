@@ -103,7 +103,7 @@ class SceneContextEncoder(nn.Module):
             cfg.d_model, cfg.future_steps, cfg.dropout, scale_m=output_scale(cfg.normalize)
         )
 
-    def validate(self, batch: Batch, bev: torch.Tensor | None) -> None:
+    def validate(self, batch: Batch, bev: torch.Tensor | None, num_maps: int | None = None) -> None:
         """Raise ValueError naming the first input tensor with a wrong shape, dtype or non-finite value."""
         cfg = self.cfg
         past = batch.agents_past
@@ -131,24 +131,30 @@ class SceneContextEncoder(nn.Module):
             if bev is None:
                 raise ValueError("bev is required when EncoderConfig.use_bda is True")
             channels = cfg.bda.value_dim or cfg.d_model
-            if bev.dim() != 4 or bev.shape[0] != b or bev.shape[1] != channels:
-                raise ValueError(f"bev must be (B={b}, C={channels}, H, W), got {tuple(bev.shape)}")
+            maps = b if num_maps is None else num_maps
+            if bev.dim() != 4 or bev.shape[0] != maps or bev.shape[1] != channels:
+                raise ValueError(f"bev must be ({maps}, C={channels}, H, W), got {tuple(bev.shape)}")
             if not torch.isfinite(bev).all():
                 raise ValueError("bev contains NaN or inf")
 
-    def forward(self, batch: Batch, bev: torch.Tensor | None = None) -> SceneContext:
+    def forward(
+        self, batch: Batch, bev: torch.Tensor | None = None, frames: torch.Tensor | None = None
+    ) -> SceneContext:
         """Encode a batch.
 
         Args:
             batch: Batch with agents_past (B, N, t, F), agents_past_valid (B, N, t), agent_mask (B, N),
                 target_to_ego (B, 3).
-            bev: (B, D, H, W) ego-frame BEV map already reduced to D channels (ignored / may be None
-                when ``cfg.use_bda`` is False).
+            bev: (B, C, H, W) ego-frame BEV map (ignored / may be None when ``cfg.use_bda`` is
+                False), or (F, C, H, W), one map per distinct sensor frame, with ``frames``.
+            frames: (B,) int64 map of every window, or None (one map per window). The BDA tokens
+                depend on the map only, so they are computed once per frame and shared.
 
         Returns:
             :class:`SceneContext`.
         """
-        self.validate(batch, bev)
+        num_maps = None if frames is None else int(frames.max()) + 1
+        self.validate(batch, bev, num_maps)
         past = batch.agents_past
         b, n = past.shape[:2]
         step_valid = batch.agents_past_valid & batch.agent_mask[..., None]
@@ -160,6 +166,8 @@ class SceneContextEncoder(nn.Module):
 
         if self.bda is not None and bev is not None:
             out = self.bda(bev)
+            if frames is not None:
+                out = out.select(frames)
             tokens = torch.cat((agents, out.tokens), 1)
             bda_pos = se2_apply_inverse(batch.target_to_ego.to(out.positions_ego.dtype), out.positions_ego)
             pos = torch.cat((agent_pos, bda_pos), 1)

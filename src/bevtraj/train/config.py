@@ -61,6 +61,8 @@ class DataConfig:
         max_train_samples: Optional cap on the training windows (evenly spread).
         max_val_samples: Optional cap on the validation windows.
         cache_size: Scenes kept in memory per process.
+        group_by_frame: Training batches keep the targets of one sensor frame together, so the model
+            computes each frame's BEV (sensor encoder, reductions, encoder BDA) once per batch.
     """
 
     source: str = "sim"
@@ -76,6 +78,7 @@ class DataConfig:
     max_train_samples: int | None = None
     max_val_samples: int | None = None
     cache_size: int = 8
+    group_by_frame: bool = False
 
 
 @dataclass

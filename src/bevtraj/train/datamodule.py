@@ -69,6 +69,67 @@ class ResumableSampler(DistributedSampler[int]):
         return iter(indices[skip:])
 
 
+class FrameGroupedSampler(ResumableSampler):
+    """Like :class:`ResumableSampler`, but the windows of one sensor frame come one after another.
+
+    The order of epoch ``e`` shuffles the frames (``randperm`` seeded with ``seed + e``) and lists
+    each frame's windows in dataset order, so a batch holds a few frames with all their targets and
+    the model encodes each frame's BEV once (``Batch.frame_index``). Ranks take contiguous blocks of
+    that order (padded by repetition to equal length), which keeps the frames together.
+
+    Args:
+        dataset: The dataset (only its length is used).
+        groups: Frame id of every dataset index.
+        num_replicas, rank, shuffle, seed, drop_last: As :class:`ResumableSampler`.
+    """
+
+    def __init__(
+        self,
+        dataset: Dataset[Any],
+        groups: list[int],
+        num_replicas: int = 1,
+        rank: int = 0,
+        shuffle: bool = True,
+        seed: int = 0,
+        drop_last: bool = False,
+    ) -> None:
+        super().__init__(dataset, num_replicas, rank, shuffle, seed, drop_last)
+        if len(groups) != len(dataset):  # type: ignore[arg-type]
+            n = len(dataset)  # type: ignore[arg-type]
+            raise ValueError(f"FrameGroupedSampler: {len(groups)} group ids for {n} windows")
+        members: dict[int, list[int]] = {}
+        for index, group in enumerate(groups):
+            members.setdefault(group, []).append(index)
+        self._members = list(members.values())
+
+    def __iter__(self) -> Iterator[int]:
+        order_of_groups = list(range(len(self._members)))
+        if self.shuffle:
+            g = torch.Generator().manual_seed(self.seed + self.epoch)
+            order_of_groups = torch.randperm(len(self._members), generator=g).tolist()
+        order = [i for k in order_of_groups for i in self._members[k]]
+        per_rank = self.num_samples
+        total = per_rank * self.num_replicas
+        order = (order * (total // max(len(order), 1) + 1))[:total]  # pad (or cut) to equal shares
+        mine = order[self.rank * per_rank : (self.rank + 1) * per_rank]
+        skip, self._skip = self._skip, 0
+        return iter(mine[skip:])
+
+
+def frame_groups(dataset: Dataset[Any]) -> list[int] | None:
+    """The sensor-frame id of every index of a ``WindowDataset`` (or a ``Subset`` of one), else None."""
+    indices: list[int] | None = None
+    base = dataset
+    if isinstance(dataset, Subset):
+        indices, base = list(dataset.indices), dataset.dataset
+    windows = getattr(base, "windows", None)
+    if windows is None:
+        return None
+    ids: dict[tuple[str, int], int] = {}
+    frame = [ids.setdefault((w.scene, int(w.time_index)), len(ids)) for w in windows]
+    return frame if indices is None else [frame[i] for i in indices]
+
+
 class ResumableDataLoader(DataLoader[Any]):
     """A DataLoader whose ``state_dict`` records where the training loop is in the data order.
 
@@ -124,6 +185,8 @@ class BEVTrajDataModule(pl.LightningDataModule):
         datasets: Ready datasets instead of a factory.
         max_train_samples: Optional cap on training windows (evenly spread).
         max_val_samples: Optional cap on validation windows.
+        group_by_frame: Training batches keep the windows of a sensor frame together
+            (:class:`FrameGroupedSampler`), so each frame's BEV is computed once per batch.
     """
 
     def __init__(
@@ -138,6 +201,7 @@ class BEVTrajDataModule(pl.LightningDataModule):
         datasets: Mapping[str, Dataset[Sample]] | None = None,
         max_train_samples: int | None = None,
         max_val_samples: int | None = None,
+        group_by_frame: bool = False,
     ) -> None:
         super().__init__()
         if dataset_factory is None and datasets is None:
@@ -152,6 +216,7 @@ class BEVTrajDataModule(pl.LightningDataModule):
         self.seed = seed
         self.shuffle = shuffle
         self._limits = {"train": max_train_samples, "val": max_val_samples}
+        self.group_by_frame = group_by_frame
 
     def dataset(self, split: str) -> Dataset[Sample]:
         """The (possibly capped) dataset of ``"train"`` or ``"val"``."""
@@ -196,7 +261,14 @@ class BEVTrajDataModule(pl.LightningDataModule):
     def train_dataloader(self) -> DataLoader[Any]:
         ds = self.dataset("train")
         world, rank = self._world()
-        sampler = ResumableSampler(ds, num_replicas=world, rank=rank, shuffle=self.shuffle, seed=self.seed)
+        groups = frame_groups(ds) if self.group_by_frame else None
+        if self.group_by_frame and groups is None:
+            raise ValueError("data.group_by_frame needs a WindowDataset (its windows name their frames)")
+        sampler: ResumableSampler
+        if groups is not None:
+            sampler = FrameGroupedSampler(ds, groups, world, rank, self.shuffle, self.seed)
+        else:
+            sampler = ResumableSampler(ds, world, rank, self.shuffle, self.seed)
         if self.trainer is not None:
             sampler.set_epoch(int(self.trainer.current_epoch))
         return ResumableDataLoader(
@@ -264,4 +336,5 @@ def build_datamodule(cfg: ExperimentConfig) -> BEVTrajDataModule:
         seed=cfg.train.seed,
         max_train_samples=data.max_train_samples,
         max_val_samples=data.max_val_samples,
+        group_by_frame=data.group_by_frame,
     )

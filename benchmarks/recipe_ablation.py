@@ -1,0 +1,120 @@
+"""Recipe ablation (not a test): every change from the paper as a row, at the demo's data and budget.
+
+BEVTraj (tiny) is trained on the demo world with the ground-truth label raster as its BEV (the
+recipe, not the sensor encoder, is under test, and that BEV costs no sensor work) for the demo's
+step budget; each row flips one switch of the tiny preset back to the paper's choice (or tries an
+alternative), and the first row is the paper's own structure and losses at the tiny sizes. Rows are
+scored on the held-out val split with the paper's columns; the table goes to ``--out``/results.md
+and the learning curves to learning_curves.csv / .png.
+
+    .venv/bin/python benchmarks/recipe_ablation.py [--out DIR] [--rows 0,1] [key=value ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import torch
+
+from bevtraj.commands.demo import PAPER_COLUMNS, results_table
+from bevtraj.data.sources.base import make_source
+from bevtraj.eval.evaluate import evaluate
+from bevtraj.train.config import load_config
+from bevtraj.train.predictor import CheckpointPredictor
+from bevtraj.train.trainer import fit
+from bevtraj.viz.learning_curves import plot_curves, read_curve, write_curves_csv
+
+PAPER_STRUCTURE: tuple[str, ...] = (
+    "model.normalize=false",
+    "model.decoder.anchor=none",
+    "model.decoder.cumulative=false",
+    "model.decoder.steps_per_token=1",
+    "model.encoder.pre_encoder_layers=2",
+)
+"""The tiny sizes with every structural recipe switch at the paper's value."""
+
+ROWS: dict[str, tuple[str, ...]] = {
+    "paper structure and losses": PAPER_STRUCTURE,
+    "tiny (measured recipe)": (),
+    "- normalize": ("model.normalize=false",),
+    "- goal anchoring": ("model.decoder.anchor=none",),
+    "- cumulative ITP": ("model.decoder.cumulative=false",),
+    "- 2 Hz decoder tokens": ("model.decoder.steps_per_token=1",),
+    "+ probabilities toward the best mode": ("model.loss.mode_target=best",),
+    "+ winner-takes-all loss": ("loss=wta",),
+    "+ no BEV reduction": ("model.bev_reduction=none",),
+}
+"""Row label -> overrides on top of the demo config with the label-raster BEV."""
+
+
+def main() -> int:
+    formatter = argparse.RawDescriptionHelpFormatter
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=formatter)
+    parser.add_argument("--out", type=Path, default=Path("bench_out/recipe_ablation"))
+    parser.add_argument("--rows", default=None, help="comma-separated row numbers (default: all)")
+    parser.add_argument("overrides", nargs="*", metavar="key=value", help="extra overrides (every row)")
+    args = parser.parse_args()
+    rows = list(ROWS.items())
+    if args.rows:
+        rows = [rows[int(i)] for i in args.rows.split(",")]
+    torch.set_num_threads(2)
+    base = [
+        f"data.root={args.out / 'world'}",
+        f"train.out_dir={args.out / 'runs'}",
+        "train.overwrite=true",
+        "sensor.mode=labels",
+        "train.progress_bar=false",
+        *args.overrides,
+    ]
+    configs = {
+        label: load_config("demo", [*base, f"train.name=row{i:02d}", *extra])
+        for i, (label, extra) in enumerate(rows)
+    }
+    first = next(iter(configs.values()))
+    source = make_source(first.data.source, root=first.data.root, **dict(first.data.options))
+    scores: dict[str, dict[str, float]] = {}
+    curves = {}
+    timings = {}
+    for label, cfg in configs.items():
+        start = time.monotonic()
+        result = fit(cfg)
+        timings[label] = round(time.monotonic() - start, 1)
+        ckpt = result.last_checkpoint or result.best_checkpoint
+        assert ckpt is not None
+        res = evaluate(
+            CheckpointPredictor(ckpt),
+            source,
+            cfg.data.val_split,
+            protocols=("paper",),
+            progress=False,
+            max_agents=cfg.data.max_agents,
+        )
+        scores[label] = {**res["protocols"]["paper"], "num_scored": res["num_scored"]}
+        curves[label] = read_curve(Path(result.run_dir) / "csv" / "metrics.csv")
+        shown = {c: round(scores[label][c], 3) for c in PAPER_COLUMNS}
+        print(label, shown, f"{timings[label]} s", flush=True)
+    args.out.mkdir(parents=True, exist_ok=True)
+    steps = first.train.max_steps
+    text = "\n".join(
+        [
+            f"## Recipe ablation: tiny BEVTraj on the label-raster BEV, {steps} steps x "
+            f"{first.data.batch_size}, seed {first.train.seed}",
+            "",
+            results_table(scores),
+            "",
+            "training seconds: " + ", ".join(f"{k} {v:.0f}" for k, v in timings.items()),
+        ]
+    )
+    (args.out / "results.md").write_text(text + "\n")
+    (args.out / "results.json").write_text(json.dumps({"scores": scores, "timings_s": timings}, indent=2))
+    write_curves_csv(curves, args.out / "learning_curves.csv")
+    plot_curves(curves, args.out / "learning_curves.png")
+    print("\n" + text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
