@@ -2,7 +2,9 @@
 
 Each subcommand lives in its own module under :mod:`bevtraj.commands` and exposes
 ``add_parser(subparsers) -> argparse.ArgumentParser`` whose parser sets ``func=run``; the modules
-are discovered here, so adding a command never touches this file.
+are discovered here, so adding a command never touches this file. The global ``--quiet`` (before
+the command) turns off every progress bar (:mod:`bevtraj.progress`) and sets the command's own
+``--no-progress`` when it has one.
 """
 
 from __future__ import annotations
@@ -14,12 +16,16 @@ import sys
 
 from bevtraj import commands
 from bevtraj.data.schema import DataError
+from bevtraj.progress import set_quiet
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="bevtraj",
         description="Map-free, sensor-based multimodal trajectory prediction in bird's-eye view.",
+    )
+    parser.add_argument(
+        "-q", "--quiet", action="store_true", help="no progress bars (put it before the command)"
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
@@ -34,6 +40,9 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    set_quiet(args.quiet)
+    if args.quiet and hasattr(args, "no_progress"):
+        args.no_progress = True
     try:
         return int(args.func(args) or 0)
     except (DataError, FileNotFoundError, NotADirectoryError) as err:
@@ -43,3 +52,5 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"bevtraj {args.command}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        set_quiet(False)

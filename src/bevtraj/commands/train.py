@@ -28,7 +28,10 @@ def run(args: argparse.Namespace) -> int:
     from bevtraj.train.config import ConfigError, load_config, to_yaml
 
     try:
-        cfg = load_config(args.config, args.overrides)
+        from bevtraj.progress import is_quiet
+
+        overrides = [*args.overrides, "train.progress_bar=false"] if is_quiet() else args.overrides
+        cfg = load_config(args.config, overrides)
         if args.print_config:
             print(to_yaml(cfg), end="")
             return 0

@@ -7,12 +7,12 @@ from collections import OrderedDict
 from typing import Any
 
 from torch.utils.data import Dataset
-from tqdm import tqdm
 
 from bevtraj.conventions import MAX_AGENTS
 from bevtraj.data.schema import DataError, Sample, Scene, Window
 from bevtraj.data.sources.base import Source
 from bevtraj.data.windows import make_sample
+from bevtraj.progress import progress as progress_bar
 
 
 class WindowDataset(Dataset[Sample]):
@@ -52,7 +52,8 @@ class WindowDataset(Dataset[Sample]):
         self.windows: list[Window] = []
         self.skipped: list[str] = []
         names = source.scene_names(split)
-        for name in tqdm(names, desc=f"indexing {source.name}/{split}", unit="scene", disable=not progress):
+        bar = progress_bar(names, desc=f"indexing {source.name}/{split}", unit="scene", enabled=progress)
+        for name in bar:
             try:
                 scene = self._load(name)
                 self.windows.extend(source.windows(scene, split))

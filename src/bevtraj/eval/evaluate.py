@@ -20,7 +20,6 @@ from typing import Any
 import numpy as np
 import torch
 from torch.utils.data import DataLoader
-from tqdm import tqdm
 
 from bevtraj.conventions import FUTURE_STEPS, MAX_AGENTS, NUSCENES_EVAL_STEPS
 from bevtraj.data.collate import collate_samples
@@ -34,6 +33,7 @@ from bevtraj.eval.metrics import (
     paper_metrics_per_agent,
 )
 from bevtraj.prediction import Predictor
+from bevtraj.progress import progress as progress_bar
 
 PROTOCOLS: tuple[str, ...] = ("paper", "nuscenes", "av2")
 
@@ -137,7 +137,8 @@ def _run(
     """Predict every batch; return trajs (M, K, T, 2), probs, gt (M, T, 2), masks and tags."""
     trajs, probs, gt, valid, keyframe, is_ego = [], [], [], [], [], []
     tags: list[frozenset[str]] = []
-    with torch.no_grad(), tqdm(total=total, desc="evaluating", unit="window", disable=not progress) as bar:
+    bar = progress_bar(total=total, desc="evaluating", unit="window", enabled=progress)
+    with torch.no_grad(), bar:
         for batch in loader:
             pred = predictor.predict(batch.to(device))
             b = batch.batch_size

@@ -25,7 +25,6 @@ import torch
 from omegaconf import OmegaConf
 from torch import nn
 from torch.utils.data import DataLoader, Dataset, Subset
-from tqdm import tqdm
 
 from bevtraj.data.schema import Batch, DataError
 from bevtraj.model.sensor_encoder import SensorEncoder, SensorEncoderConfig, build_sensor_encoder
@@ -37,6 +36,7 @@ from bevtraj.model.sensor_encoder.seg_head import (
     iou_from_counts,
     labels_to_grid,
 )
+from bevtraj.progress import progress as progress_bar
 
 CHECKPOINT_FORMAT = "bevtraj-sensor-pretrain-v1"
 
@@ -120,7 +120,7 @@ def evaluate(
     model.eval()
     inter = union = None
     losses: list[float] = []
-    for batch in tqdm(batches, desc="eval", unit="batch", disable=not progress, leave=False):
+    for batch in progress_bar(batches, desc="eval", unit="batch", enabled=progress, leave=False):
         batch = batch.to(device)
         logits = model(batch)
         labels = labels_to_grid(_labels(batch), logits.shape[-1])
@@ -184,11 +184,11 @@ def pretrain(
     for epoch in range(cfg.epochs):
         model.train()
         losses: list[float] = []
-        bar = tqdm(
+        bar = progress_bar(
             train_batches,
             desc=f"pretrain epoch {epoch + 1}/{cfg.epochs}",
             unit="batch",
-            disable=not progress,
+            enabled=progress,
             total=steps_per_epoch,
         )
         for batch in bar:

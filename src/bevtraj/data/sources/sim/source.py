@@ -10,7 +10,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from bevtraj.conventions import FUTURE_STEPS, PAST_STEPS, AgentType
 from bevtraj.data.schema import DataError, Scene, Window
@@ -18,6 +17,7 @@ from bevtraj.data.sources.base import Source, register_source
 from bevtraj.data.sources.sim.cache import SceneCache, encode_scene
 from bevtraj.data.sources.sim.config import WorldConfig
 from bevtraj.data.sources.sim.world import generate_scene
+from bevtraj.progress import progress as progress_bar
 
 SPLIT_OFFSETS: dict[str, int] = {"train": 0, "val": 1_000_000, "test": 2_000_000}
 """Seed of scene i of a split = offset + i: the splits never share a seed."""
@@ -108,7 +108,7 @@ class SimSource(Source):
                 )
         if jobs:
             total = sum(j[4] for j in jobs)
-            bar = tqdm(total=total, desc=f"sim {split} scenes", unit="scene", disable=not self.progress)
+            bar = progress_bar(total=total, desc=f"sim {split} scenes", unit="scene", enabled=self.progress)
             if self.workers == 1 or len(jobs) == 1:
                 for job in jobs:
                     bar.update(_make_shard(job))
