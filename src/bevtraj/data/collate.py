@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from dataclasses import fields
+from typing import Any
 
 import numpy as np
 import torch
@@ -67,6 +69,31 @@ def collate_samples(samples: Sequence[Sample]) -> Batch:
         time_indices=[int(s.time_index) for s in samples],
         tags=[frozenset(s.tags) for s in samples],
     )
+
+
+def split_batch(batch: Batch, size: int) -> Iterator[Batch]:
+    """Consecutive sub-batches of at most ``size`` samples (tensors sliced along B, metadata too).
+
+    Args:
+        batch: A batch of B samples.
+        size: Samples per sub-batch (>= 1).
+
+    Yields:
+        ceil(B / size) batches, in order; a batch of at most ``size`` samples is yielded as it is.
+    """
+    if size < 1:
+        raise ValueError(f"split_batch: size must be >= 1, got {size}")
+    b = batch.batch_size
+    if b <= size:
+        yield batch
+        return
+    for start in range(0, b, size):
+        rows = slice(start, min(start + size, b))
+        parts: dict[str, Any] = {}
+        for f in fields(batch):
+            value = getattr(batch, f.name)
+            parts[f.name] = value[rows] if isinstance(value, torch.Tensor | list) else value
+        yield Batch(**parts)
 
 
 def _pad_slots(array: NDArray, n: int, fill: float | int | bool) -> NDArray:

@@ -9,6 +9,8 @@ past features never see a position after "now".
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from bevtraj.conventions import (
@@ -168,6 +170,49 @@ def make_sample(
     if labels and t in scene.bev_labels:
         sample.bev_labels = np.asarray(scene.bev_labels[t], dtype=np.uint8)
     return sample
+
+
+def windows_at(scene: Scene, time_index: int, agents: Sequence[str] | None = None) -> list[Window]:
+    """The windows of chosen agents at one scene step (the scene-level "every agent" query).
+
+    Args:
+        scene: The scene (A agents, T steps).
+        time_index: Scene step of "now"; it needs the full 2 s history inside the scene
+            (``time_index >= CURRENT_INDEX``) and may be any step up to the last.
+        agents: Agent ids to predict, in this order (None: every agent valid at "now", ego included,
+            in the scene's order).
+
+    Returns:
+        One :class:`Window` per agent.
+
+    Raises:
+        DataError: A time index outside the scene or without a full history, an unknown agent id,
+            an agent not valid at "now", or no agent to predict.
+    """
+    where = f"scene {scene.name!r}"
+    t = int(time_index)
+    if not 0 <= t < scene.num_steps:
+        raise DataError(f"{where}: time index {t} is outside the scene (0..{scene.num_steps - 1})")
+    if t < CURRENT_INDEX:
+        raise DataError(
+            f"{where}: time index {t} has no full history (only {t * DT:.1f} s of the "
+            f"{CURRENT_INDEX * DT:.1f} s past lies inside the scene); use a time index >= {CURRENT_INDEX}"
+        )
+    valid = np.asarray(scene.valid, dtype=bool)[:, t]
+    if agents is None:
+        rows = [int(i) for i in np.flatnonzero(valid)]
+    else:
+        index = {agent: i for i, agent in enumerate(scene.agent_ids)}
+        unknown = [a for a in agents if a not in index]
+        if unknown:
+            raise DataError(f"{where}: no agent {unknown[0]!r} (of {len(unknown)} unknown ids)")
+        rows = [index[a] for a in agents]
+        absent = [scene.agent_ids[i] for i in rows if not valid[i]]
+        if absent:
+            raise DataError(f"{where}: agent {absent[0]!r} is not valid at time index {t}")
+    if not rows:
+        raise DataError(f"{where}: no agent to predict at time index {t}")
+    return [Window(scene.name, t, i) for i in rows]
 
 
 def backward_velocities(positions: NDArray, valid: NDArray, times: NDArray, now: int) -> NDArray:

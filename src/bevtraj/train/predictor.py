@@ -1,4 +1,5 @@
-"""A trained checkpoint as a :class:`bevtraj.prediction.Predictor` (``bevtraj evaluate --checkpoint``).
+"""A trained checkpoint as a :class:`bevtraj.prediction.Predictor` (``bevtraj.load``, ``bevtraj evaluate
+--checkpoint``, ``bevtraj predict``), and the predictions file.
 
 The checkpoint carries its resolved configuration, so the model is rebuilt exactly as it was trained
 (any key the checkpoint lacks or has in excess is a clear error, never a silent partial load).
@@ -8,21 +9,22 @@ from __future__ import annotations
 
 import argparse
 import io
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Subset
-from tqdm import tqdm
 
 from bevtraj.conventions import FUTURE_STEPS
-from bevtraj.data.collate import collate_samples
+from bevtraj.data.collate import collate_samples, split_batch
 from bevtraj.data.dataset import WindowDataset
-from bevtraj.data.schema import Batch, DataError, Sample
+from bevtraj.data.schema import Batch, DataError, Sample, Scene
 from bevtraj.data.sources.base import make_source
-from bevtraj.geometry import se2_apply
-from bevtraj.prediction import Prediction, Predictor
+from bevtraj.data.windows import make_sample, windows_at
+from bevtraj.prediction import Prediction, Predictor, WorldPrediction, concat_predictions, in_world
+from bevtraj.progress import progress as progress_bar
 from bevtraj.train.checkpoint import CheckpointError, atomic_write_bytes, checkpoint_config, read_checkpoint
 from bevtraj.train.config import ConfigError, ExperimentConfig, from_dict
 from bevtraj.train.module import build_model
@@ -31,15 +33,17 @@ _PREFIX = "model."
 
 
 class CheckpointPredictor:
-    """``predict(batch) -> Prediction`` with the model of a ``bevtraj train`` checkpoint.
+    """A ``bevtraj train`` checkpoint as a predictor (what :func:`bevtraj.load` returns).
 
     Args:
         path: The ``.ckpt`` file (e.g. ``runs/tiny/checkpoints/best.ckpt``).
-        device: Where the model runs; batches are moved there.
+        device: Where the model runs; batches are moved there, outputs come back on the CPU.
 
     Attributes:
         config: The experiment configuration the checkpoint was trained with.
-        uses_sensors: Whether batches need sensor inputs (False for the trajectory-only variant).
+        model: The rebuilt model, in eval mode.
+        uses_sensors: Whether batches need sensor inputs (False for the trajectory-only variant and
+            for the ``labels`` / ``precomputed`` BEV modes).
         global_step: Optimizer steps of the checkpoint.
 
     Raises:
@@ -76,22 +80,130 @@ class CheckpointPredictor:
             return "mlp"
         return "bevtraj" if self.config.model.use_bev else "bevtraj-trajectory-only"
 
-    def predict(self, batch: Batch) -> Prediction:
-        """Prediction of the batch's targets (trajs (B, K, T, 5), probs (B, K), goals (B, K, 2))."""
+    @property
+    def uses_bev(self) -> bool:
+        """Whether the model reads a BEV map (sensors, ``batch.bev_features`` or the label raster)."""
+        return self.config.architecture == "bevtraj" and self.config.model.use_bev
+
+    def predict(self, batch: Batch) -> WorldPrediction:
+        """Predict the batch's targets, in the target frame and in the world and ego frames.
+
+        Args:
+            batch: B windows (:func:`bevtraj.data.collate.collate_samples`); with a ``precomputed``
+                BEV, ``batch.bev_features`` (B, C_bev, H, W) must be set.
+
+        Returns:
+            trajs (B, K, T, 5), probs (B, K), goals (B, K, 2) in each target's frame, the extras
+            (per-layer outputs, deformable sampling locations) and ``trajs_world`` (B, K, T, 2),
+            ``goals_world`` (B, K, 2), ``trajs_ego`` (B, K, T, 2) (see :class:`WorldPrediction`).
+        """
         self.model.eval()
         with torch.no_grad():
             pred = self.model(batch.to(self.device))
-        return Prediction(
-            trajs=pred.trajs.float().cpu(),
-            probs=pred.probs.float().cpu(),
-            goals=None if pred.goals is None else pred.goals.float().cpu(),
-            extras=pred.extras,
+        out = Prediction(
+            trajs=pred.trajs.float(),
+            probs=pred.probs.float(),
+            goals=None if pred.goals is None else pred.goals.float(),
+            extras=_to_cpu(pred.extras),
         )
+        return in_world(out, batch)
+
+    def bev(self, batch: Batch) -> torch.Tensor | None:
+        """The BEV map the model reads for ``batch``: (B, C_bev, H, W) on the CPU, or None without one."""
+        from bevtraj.model.bevtraj import BEVTraj
+
+        if not self.uses_bev or not isinstance(self.model, BEVTraj):
+            return None
+        self.model.eval()
+        with torch.no_grad():
+            bev = self.model._bev(batch.to(self.device), None)
+        return bev.float().cpu()
+
+    def scene_batch(
+        self,
+        scene: Scene,
+        time_index: int,
+        agents: Sequence[str] | None = None,
+        bev_features: torch.Tensor | None = None,
+    ) -> Batch:
+        """The windows of ``agents`` at ``time_index`` of ``scene``, as one batch.
+
+        Args:
+            scene: Any source's scene (``source.load_scene(name)``).
+            time_index: Scene step of "now" (needs the full 2 s history: ``>= 20``).
+            agents: Agent ids (None: every agent valid at "now").
+            bev_features: (C_bev, H, W) precomputed BEV of that step, for a ``precomputed`` model.
+
+        Returns:
+            The batch (B = number of agents, N = the checkpoint's ``data.max_agents`` slots).
+
+        Raises:
+            DataError: No full history at ``time_index``, unknown or invalid agents, or inputs the
+                checkpoint needs (sensor frame, label raster, precomputed BEV) missing at that step.
+        """
+        windows = windows_at(scene, time_index, agents)
+        t = windows[0].time_index
+        where = f"scene {scene.name!r} time index {t}"
+        if self.uses_sensors and t not in scene.sensors:
+            steps = sorted(scene.sensors)
+            raise DataError(
+                f"{where}: no sensor frame, and this checkpoint reads sensors "
+                f"(steps with sensors: {steps[:8] or 'none'})"
+            )
+        mode = self.config.sensor.mode if self.uses_bev else None
+        if mode == "labels" and t not in scene.bev_labels:
+            raise DataError(f"{where}: no BEV label raster, which this checkpoint reads (sensor.mode labels)")
+        if mode == "precomputed" and bev_features is None:
+            raise DataError(f"{where}: this checkpoint reads precomputed BEV features; pass bev_features=")
+        samples = [
+            make_sample(scene, w, max_agents=self.config.data.max_agents, sensors=self.uses_sensors)
+            for w in windows
+        ]
+        batch = collate_samples(samples)
+        if bev_features is not None:
+            batch.bev_features = bev_features.float().unsqueeze(0).expand(len(samples), -1, -1, -1)
+        return batch
+
+    def predict_scene(
+        self,
+        scene: Scene,
+        time_index: int,
+        agents: Sequence[str] | None = None,
+        *,
+        bev_features: torch.Tensor | None = None,
+        batch_size: int = 32,
+    ) -> WorldPrediction:
+        """Predict every chosen agent of one scene step; the windows are built here.
+
+        Args:
+            scene: The scene.
+            time_index: Scene step of "now" (>= 20, the full 2 s history).
+            agents: Agent ids (None: every agent valid at "now", ego included, scene order).
+            bev_features: (C_bev, H, W) BEV of that step for a ``precomputed`` model.
+            batch_size: Agents per forward pass.
+
+        Returns:
+            One row per agent, in order (``target_ids``), in the target, world and ego frames.
+
+        Raises:
+            DataError: See :meth:`scene_batch`.
+        """
+        if batch_size < 1:
+            raise DataError(f"batch_size must be >= 1, got {batch_size}")
+        batch = self.scene_batch(scene, time_index, agents, bev_features)
+        parts = [self.predict(part) for part in split_batch(batch, batch_size)]
+        return concat_predictions(parts)
 
 
-def load_predictor(path: str | Path, device: str | torch.device = "cpu") -> CheckpointPredictor:
-    """Shorthand for :class:`CheckpointPredictor`."""
-    return CheckpointPredictor(path, device)
+def _to_cpu(value: Any) -> Any:
+    """Tensors of nested extras (dicts, lists) moved to the CPU, as float32 where floating."""
+    if isinstance(value, torch.Tensor):
+        return value.detach().float().cpu() if value.is_floating_point() else value.detach().cpu()
+    if isinstance(value, dict):
+        return {k: _to_cpu(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_to_cpu(v) for v in value]
+    return value
 
 
 PREDICTIONS_FORMAT = "bevtraj-predictions/1"
@@ -159,20 +271,17 @@ def write_predictions(
     loader = DataLoader(dataset, batch_size=batch_size, collate_fn=collate_samples)
     parts: dict[str, list[np.ndarray]] = {k: [] for k in _ARRAYS}
     ids: list[str] = []
-    for batch in tqdm(loader, desc="predicting", unit="batch", disable=not progress):
-        pred = predictor.predict(batch)
-        trajs = pred.trajs.detach().double().cpu()
-        pose = batch.target_world.double()
-        goals = trajs[:, :, -1, :2] if pred.goals is None else pred.goals.detach().double().cpu()
-        parts["trajs_target"].append(trajs.float().numpy())
-        parts["trajs_world"].append(se2_apply(pose, trajs[..., :2]).numpy())
-        parts["probs"].append(pred.probs.detach().float().cpu().numpy())
-        parts["goals_target"].append(goals.float().numpy())
-        parts["goals_world"].append(se2_apply(pose, goals).numpy())
-        parts["target_world"].append(pose.numpy())
-        parts["target_to_ego"].append(batch.target_to_ego.double().numpy())
+    for batch in progress_bar(loader, desc="predicting", unit="batch", enabled=progress):
+        pred = in_world(predictor.predict(batch), batch)
+        parts["trajs_target"].append(pred.trajs.float().numpy())
+        parts["trajs_world"].append(pred.trajs_world.numpy())
+        parts["probs"].append(pred.probs.float().numpy())
+        parts["goals_target"].append(pred.goals_target.float().numpy())
+        parts["goals_world"].append(pred.goals_world.numpy())
+        parts["target_world"].append(pred.target_world.numpy())
+        parts["target_to_ego"].append(pred.target_to_ego.numpy())
         parts["time_indices"].append(np.asarray(batch.time_indices, dtype=np.int64))
-        ids.extend(batch.sample_ids)
+        ids.extend(pred.sample_ids)
     arrays: dict[str, Any] = {k: np.concatenate(v) for k, v in parts.items()}
     buffer = io.BytesIO()
     np.savez_compressed(
