@@ -25,20 +25,21 @@ from pathlib import Path
 import torch
 
 from bevtraj.conventions import CURRENT_INDEX, NUM_AGENT_FEATURES, PAST_STEPS, AgentFeature
-from bevtraj.export.errors import ExportError, OpsetError
 from bevtraj.export.graph import INPUT_KINDS, OUTPUTS, ExportGraph, input_names
+from bevtraj.export.spec import (
+    DEFAULT_MAX_POINTS,
+    DEFAULT_OPSET,
+    MAX_OPSET,
+    METADATA_FORMAT,
+    MIN_OPSET,
+    ExportError,
+    OpsetError,
+)
 from bevtraj.export.symbolics import bevtraj_symbolics
 from bevtraj.train.checkpoint import atomic_write_bytes
 from bevtraj.train.config import to_dict
 from bevtraj.train.predictor import CheckpointPredictor
 
-METADATA_FORMAT = "bevtraj-onnx/1"
-"""Value of the ``bevtraj_format`` metadata entry of an exported file."""
-DEFAULT_OPSET = 18
-"""The LiDAR pillar max-pool needs opset 18 (``ScatterElements`` reduction ``max``)."""
-MIN_OPSET, MAX_OPSET = 7, 20
-"""Opsets the TorchScript ONNX exporter knows; the model itself needs >= 14 (>= 18 for LiDAR)."""
-DEFAULT_MAX_POINTS = 120_000
 CAMERA_MODES = ("fused", "camera")
 
 
@@ -257,3 +258,30 @@ def _opset_cause(err: BaseException) -> OpsetError | None:
         seen.add(id(current))
         current = current.__cause__ or current.__context__
     return None
+
+
+def verify_onnx(path: str | Path, checkpoint: str | Path) -> dict[str, float]:
+    """Max absolute difference per output between onnxruntime and PyTorch on the export's example inputs.
+
+    Args:
+        path: The exported file.
+        checkpoint: The checkpoint it was exported from.
+
+    Returns:
+        Output name (``trajs``, ``probs``, ``goals``) -> max |onnxruntime - PyTorch|.
+    """
+    import onnxruntime as ort
+
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    meta = session.get_modelmeta().custom_metadata_map
+    predictor = CheckpointPredictor(checkpoint)
+    kind = meta["input_kind"]
+    inputs = example_inputs(predictor, kind, int(meta["batch_size"]), max(1, int(meta["max_points"])))
+    names = input_names(kind)
+    with torch.no_grad():
+        expected = ExportGraph(predictor.model, kind).eval()(*(inputs[n] for n in names))
+    got = session.run(list(OUTPUTS), {n: inputs[n].numpy() for n in names})
+    return {
+        name: float((torch.from_numpy(g) - e).abs().max())
+        for name, g, e in zip(OUTPUTS, got, expected, strict=True)
+    }

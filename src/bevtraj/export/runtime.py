@@ -20,9 +20,8 @@ import torch
 from bevtraj.conventions import FUTURE_STEPS, PAST_STEPS
 from bevtraj.data.collate import split_batch
 from bevtraj.data.schema import Batch
-from bevtraj.export.errors import ExportError
 from bevtraj.export.graph import OUTPUTS, input_names
-from bevtraj.export.onnx_export import METADATA_FORMAT
+from bevtraj.export.spec import METADATA_FORMAT, ExportError
 from bevtraj.model.validate import validate_batch
 from bevtraj.prediction import Prediction
 

@@ -32,7 +32,7 @@ from typing import Any
 
 import torch
 
-from bevtraj.export.errors import OpsetError
+from bevtraj.export.spec import OpsetError
 
 ONNX_BOOL, ONNX_FLOAT = 9, 1
 _TORCH_TO_ONNX = {11: ONNX_BOOL, 6: ONNX_FLOAT, 7: 11, 4: 7, 3: 6}  # torch ScalarType -> ONNX dtype
