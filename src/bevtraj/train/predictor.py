@@ -21,7 +21,7 @@ from bevtraj.conventions import FUTURE_STEPS
 from bevtraj.data.collate import collate_samples, split_batch
 from bevtraj.data.dataset import WindowDataset
 from bevtraj.data.schema import Batch, DataError, Sample, Scene
-from bevtraj.data.sources.base import make_source
+from bevtraj.data.sources.base import Source, make_source
 from bevtraj.data.windows import make_sample, windows_at
 from bevtraj.prediction import Prediction, Predictor, WorldPrediction, concat_predictions, in_world
 from bevtraj.progress import progress as progress_bar
@@ -210,6 +210,28 @@ PREDICTIONS_FORMAT = "bevtraj-predictions/1"
 """Value of the ``format`` entry of a predictions file (docs/predictions.md)."""
 
 
+def source_for(
+    predictor: CheckpointPredictor,
+    source: str | None = None,
+    root: str | None = None,
+    split: str | None = None,
+) -> tuple[Source, str]:
+    """The data source to predict on: the given one, or the checkpoint's own (with its options).
+
+    Returns:
+        The source and the split to use (default: the checkpoint's validation split), checked.
+    """
+    data = predictor.config.data
+    same = source is None or source == data.source
+    name = data.source if source is None else source
+    options = dict(data.options) if same else {}
+    folder = root if root is not None else (data.root if same else None)
+    src = make_source(name, root=folder, **options)
+    split = split or data.val_split
+    src.check_split(split)
+    return src, split
+
+
 def dataset_for(
     predictor: CheckpointPredictor,
     source: str | None = None,
@@ -222,20 +244,14 @@ def dataset_for(
     Returns:
         The dataset, the source name and the split name.
     """
+    src, split = source_for(predictor, source, root, split)
     data = predictor.config.data
-    same = source is None or source == data.source
-    name = data.source if source is None else source
-    options = dict(data.options) if same else {}
-    folder = root if root is not None else (data.root if same else None)
-    src = make_source(name, root=folder, **options)
-    split = split or data.val_split
-    src.check_split(split)
     ds: Dataset[Sample] = WindowDataset(
         src, split, max_agents=data.max_agents, sensors=predictor.uses_sensors, cache_size=data.cache_size
     )
     if max_samples is not None:
         ds = Subset(ds, range(min(max_samples, len(ds))))  # type: ignore[arg-type]
-    return ds, name, split
+    return ds, src.name, split
 
 
 def write_predictions(

@@ -1,0 +1,267 @@
+"""One window explained (paper Figs. 5-8): what BEVTraj sees, where it looks, what it proposes.
+
+Four panels, ego frame (:mod:`bevtraj.viz.draw`):
+
+(a) the BEV feature map reduced to RGB (its first three principal components over the channels,
+    :func:`bevtraj.viz.bev_image.pca_rgb`), with the target's history, the ground truth and the
+    most probable mode;
+(b) the prediction over the label raster (when the batch has one): every agent's history, the ground
+    truth, every mode with its probability in the legend, the SGCP goals;
+(c) where the scene encoder's BEV Deformable Aggregation and the decoder's SGCP aggregation sample
+    the BEV (their last layers), with the aggregated tokens' positions;
+(d) where ITP samples around each goal, and where each ITR layer samples along the most probable
+    mode, with that mode after ITP and after every ITR layer (the refinement), zoomed on them.
+
+A model without BEV (trajectory-only) has no sampling locations: (a), (c) and (d) say so.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+import numpy as np
+import torch
+from matplotlib import patheffects
+from matplotlib.axes import Axes
+
+from bevtraj.conventions import BEV_RANGE_M
+from bevtraj.data.schema import Batch
+from bevtraj.prediction import Prediction
+from bevtraj.viz.bev_image import label_image, pca_components, pca_rgb
+from bevtraj.viz.draw import (
+    DrawnModes,
+    bev_axes,
+    draw_goals,
+    draw_ground_truth,
+    draw_histories,
+    draw_image,
+    draw_modes,
+    legend_beside,
+    new_figure,
+    plot_xy,
+    save,
+    to_ego,
+)
+
+MAX_DOTS = 20_000
+"""Sampling points drawn per stage at most (evenly thinned beyond)."""
+
+
+@dataclass(frozen=True)
+class WindowPicture:
+    """What :func:`plot_window` drew.
+
+    Attributes:
+        path: The PNG.
+        bev_rgb: (H, W, 3) PCA image of the BEV features, or None without BEV.
+        explained: (3,) variance fractions of the three components (zeros without BEV).
+        modes: The modes of panel (b) (ego frame, legend order).
+        goals: (K, 2) ego-frame SGCP goals, or None.
+        locations: Stage -> (M, 2) ego-frame sampling points as drawn (``encoder_bda``,
+            ``sgcp_bda``, ``itp``, ``itr_<l>`` for ITR layer l of the most probable mode).
+        refinement: Stage -> (T, 2) ego-frame most probable mode after ITP (``itp``) and each ITR
+            layer (``itr_<l>``).
+    """
+
+    path: Path
+    bev_rgb: np.ndarray | None
+    explained: np.ndarray
+    modes: DrawnModes
+    goals: np.ndarray | None
+    locations: dict[str, np.ndarray] = field(default_factory=dict)
+    refinement: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def sample_bev(bev: torch.Tensor | np.ndarray | None, batch: Batch, index: int) -> np.ndarray | None:
+    """The (C, H, W) BEV features of sample ``index``: ``bev`` ((B, C, H, W) or (C, H, W)), else
+    ``batch.bev_features``, else None."""
+    if bev is None:
+        bev = batch.bev_features
+    if bev is None:
+        return None
+    array = torch.as_tensor(bev).detach().float().cpu().numpy()
+    return array[index] if array.ndim == 4 else array
+
+
+def _points(value: Any, index: int, *rows: int) -> np.ndarray:
+    """Sample ``index`` (then ``rows``) of a (B, ..., 2) location tensor, flattened to (M, 2)."""
+    if value is None:
+        return np.zeros((0, 2))
+    t = value[index]
+    for r in rows:
+        t = t[r]
+    return torch.as_tensor(t).detach().double().cpu().reshape(-1, 2).numpy()
+
+
+def _last(layers: Any) -> Any:
+    return layers[-1] if isinstance(layers, list | tuple) and layers else None
+
+
+def zoom(ax: Axes, point_sets: list[np.ndarray], range_m: float, min_half_m: float = 15.0) -> None:
+    """Limit ``ax`` to a square around the given ego-frame point sets (with a margin), inside the BEV."""
+    pts = np.concatenate([p.reshape(-1, 2) for p in point_sets if p.size]) if point_sets else np.zeros((0, 2))
+    if not len(pts):
+        return
+    h, v = plot_xy(pts)
+    ch, cv = (h.min() + h.max()) / 2, (v.min() + v.max()) / 2
+    half = min(range_m, max(min_half_m, 0.6 * max(np.ptp(h), np.ptp(v))))
+    ch, cv = (float(np.clip(x, -range_m + half, range_m - half)) for x in (ch, cv))
+    ax.set_xlim(ch - half, ch + half)
+    ax.set_ylim(cv - half, cv + half)
+
+
+def faded_grey(rgb: np.ndarray) -> np.ndarray:
+    """(H, W, 3) -> a light grey version (luminance in [0.55, 1]), under coloured sampling points."""
+    grey = rgb @ np.array([0.299, 0.587, 0.114])
+    return np.repeat((0.55 + 0.45 * grey)[..., None], 3, axis=-1)
+
+
+def _dots(ax: Axes, pts: np.ndarray, colour: Any, label: str, size: float = 6.0) -> np.ndarray:
+    if len(pts) > MAX_DOTS:
+        pts = pts[:: len(pts) // MAX_DOTS + 1]
+    if len(pts):
+        h, v = plot_xy(pts)
+        ax.scatter(h, v, s=size, color=colour, alpha=0.8, linewidths=0, zorder=4, label=label)
+    return pts
+
+
+def plot_window(
+    batch: Batch,
+    index: int,
+    pred: Prediction,
+    path: str | Path,
+    *,
+    bev: torch.Tensor | np.ndarray | None = None,
+    range_m: float = BEV_RANGE_M,
+    title: str = "",
+) -> WindowPicture:
+    """Draw the four-panel explanation of sample ``index`` (see the module docstring).
+
+    Args:
+        batch: The batch (targets in slot 0).
+        index: Which sample.
+        pred: BEVTraj's prediction of the batch with its extras (``locations``, ``layer_trajs``,
+            ``sgcp_token_positions``, ``encoder_bda_positions``): trajs (B, K, T, 5), probs (B, K).
+        path: Output PNG.
+        bev: The BEV features the model read, (B, C, H, W) or this sample's (C, H, W) (e.g.
+            ``predictor.bev(batch)``); default ``batch.bev_features``.
+        range_m: Half extent of the BEV (metres).
+        title: Figure title (default: the sample id).
+
+    Returns:
+        The :class:`WindowPicture` (the arrays drawn).
+    """
+    features = sample_bev(bev, batch, index)
+    bev_rgb = None if features is None else pca_rgb(features)
+    explained = np.zeros(3) if features is None else pca_components(features, 3)[1]
+    labels = None if batch.bev_labels is None else label_image(batch.bev_labels[index].cpu().numpy())
+    probs = pred.probs[index].detach().float().cpu().numpy()
+    trajs = to_ego(batch, index, pred.trajs[index, :, :, :2])
+    best = int(np.argmax(probs))
+    extras = pred.extras
+    locations: dict[str, Any] = extras.get("locations") or {}  # type: ignore[assignment]
+
+    fig, axes = new_figure(2, 2, panel=(6.4, 5.0))
+    (a, b), (c, d) = axes
+    sid = title or (batch.sample_ids[index] if batch.sample_ids else str(index))
+    fig.suptitle(sid, fontsize=10)
+
+    # (a) the BEV features
+    draw_image(a, bev_rgb, range_m)
+    draw_histories(a, batch, index)
+    draw_ground_truth(a, batch, index)
+    h, v = plot_xy(trajs[best])
+    outline = [patheffects.withStroke(linewidth=3.6, foreground="black")]
+    a.plot(
+        h,
+        v,
+        color="white",
+        lw=2.0,
+        zorder=5,
+        path_effects=outline,
+        label=f"mode {best} (p = {probs[best]:.2f})",
+    )
+    what = (
+        "no BEV (trajectory-only model)"
+        if bev_rgb is None
+        else f"BEV features, 3 principal components as RGB ({100 * explained.sum():.0f}% of the variance)"
+    )
+    bev_axes(a, range_m, f"(a) {what}")
+    legend_beside(a)
+
+    # (b) the prediction over the labels
+    draw_image(b, labels if labels is not None else bev_rgb, range_m)
+    draw_histories(b, batch, index)
+    draw_ground_truth(b, batch, index)
+    modes = draw_modes(b, trajs, probs)
+    goals = None if pred.goals is None else draw_goals(b, to_ego(batch, index, pred.goals[index]))
+    bev_axes(
+        b, range_m, "(b) modes and SGCP goals" + (" over the label raster" if labels is not None else "")
+    )
+    legend_beside(b)
+
+    drawn: dict[str, np.ndarray] = {}
+    # (c) the aggregations: encoder BDA and SGCP's BDA
+    faded = None if bev_rgb is None else faded_grey(bev_rgb)
+    draw_image(c, faded, range_m)
+    draw_histories(c, batch, index)
+    drawn["encoder_bda"] = _dots(
+        c, _points(_last(locations.get("encoder_bda")), index), "tab:cyan", "encoder BDA samples"
+    )
+    drawn["sgcp_bda"] = _dots(
+        c, _points(_last(locations.get("sgcp_bda")), index), "tab:orange", "SGCP BDA samples"
+    )
+    for key, marker, colour, label in (
+        ("encoder_bda_positions", "x", "tab:blue", "encoder BDA tokens"),
+        ("sgcp_token_positions", "+", "tab:red", "SGCP BDA tokens"),
+    ):
+        tokens = extras.get(key)
+        if isinstance(tokens, torch.Tensor):
+            h, v = plot_xy(to_ego(batch, index, tokens[index]))
+            c.scatter(h, v, marker=marker, s=16, color=colour, linewidths=0.8, zorder=6, label=label)
+    empty = not (len(drawn["encoder_bda"]) or len(drawn["sgcp_bda"]))
+    bev_axes(
+        c, range_m, "(c) BEV aggregation: where BDA and SGCP sample" + (" (none: no BEV)" if empty else "")
+    )
+    legend_beside(c)
+
+    # (d) ITP around the goals, ITR along the most probable mode, layer by layer
+    draw_image(d, faded, range_m)
+    draw_histories(d, batch, index)
+    drawn["itp"] = _dots(d, _points(locations.get("itp"), index), "tab:purple", "ITP samples, all modes")
+    itr_layers = locations.get("itr") or []
+    cmap = matplotlib.colormaps["viridis"]
+    for layer, value in enumerate(itr_layers):
+        layer_colour = cmap(0.15 + 0.75 * layer / max(len(itr_layers) - 1, 1))
+        drawn[f"itr_{layer + 1}"] = _dots(
+            d, _points(value, index, best), layer_colour, f"ITR {layer + 1} samples, mode {best}"
+        )
+    refinement: dict[str, np.ndarray] = {}
+    layer_trajs = extras.get("layer_trajs")
+    if isinstance(layer_trajs, list | tuple):
+        for stage, traj in enumerate(layer_trajs):
+            name = "itp" if stage == 0 else f"itr_{stage}"
+            refinement[name] = to_ego(batch, index, traj[index, best, :, :2])
+            h, v = plot_xy(refinement[name])
+            shade = 0.25 + 0.6 * stage / max(len(layer_trajs) - 1, 1)
+            d.plot(
+                h,
+                v,
+                color=(1.0 - shade, 0.1, shade),
+                lw=1.4,
+                zorder=7,
+                label=f"mode {best} after {name.upper().replace('_', ' ')}",
+            )
+    gt = draw_ground_truth(d, batch, index)
+    bev_axes(
+        d,
+        range_m,
+        "(d) ITP and ITR: where the decoder samples" + ("" if drawn["itp"].size else " (none: no BEV)"),
+    )
+    zoom(d, [*drawn.values(), *refinement.values(), gt, trajs[best]], range_m)
+    legend_beside(d)
+    out = save(fig, path, dpi=90)
+    return WindowPicture(out, bev_rgb, explained, modes, goals, drawn, refinement)
