@@ -65,25 +65,17 @@ def make_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Callable[..., P
     The model of ``load_config("tiny", overrides)`` with seed-0 weights, saved as Lightning saves it
     (``model.``-prefixed state dict plus the resolved config), once per set of overrides.
     """
-    from bevtraj.train.checkpoint import CONFIG_KEY, FORMAT_KEY, FORMAT_VERSION
-    from bevtraj.train.config import load_config, to_dict
-    from bevtraj.train.module import build_model
+    from bevtraj.train.checkpoint import write_model_checkpoint
+    from bevtraj.train.config import load_config
 
     folder = tmp_path_factory.mktemp("checkpoints")
     made: dict[tuple[str, ...], Path] = {}
 
     def make(*overrides: str) -> Path:
         if overrides not in made:
-            cfg = load_config("tiny", list(overrides))
-            torch.manual_seed(0)
-            model = build_model(cfg)
-            state = {f"model.{k}": v for k, v in model.state_dict().items()}
-            path = folder / f"tiny_{len(made)}.ckpt"
-            torch.save(
-                {"state_dict": state, CONFIG_KEY: to_dict(cfg), FORMAT_KEY: FORMAT_VERSION, "global_step": 0},
-                path,
+            made[overrides] = write_model_checkpoint(
+                load_config("tiny", list(overrides)), folder / f"tiny_{len(made)}.ckpt"
             )
-            made[overrides] = path
         return made[overrides]
 
     return make

@@ -124,3 +124,20 @@ def test_load_bad_file(tmp_path: Path) -> None:
     with pytest.raises(CheckpointError, match=r"x\.ckpt"):
         bevtraj.load(bad)
     assert issubclass(CheckpointError, ValueError)
+
+
+def test_written_checkpoint_reloads_the_same_model(toy_scene: Scene, tmp_path: Path) -> None:
+    from bevtraj.train.checkpoint import write_model_checkpoint
+    from bevtraj.train.config import load_config
+    from bevtraj.train.module import build_model
+
+    cfg = load_config("tiny", ["model.use_bev=false"])
+    torch.manual_seed(3)
+    model = build_model(cfg).eval()
+    path = write_model_checkpoint(cfg, tmp_path / "m.ckpt", model=model)
+    predictor = bevtraj.load(path)
+    batch = predictor.scene_batch(toy_scene, 40)
+    with torch.no_grad():
+        expected = model(batch)
+    torch.testing.assert_close(predictor.predict(batch).trajs, expected.trajs)
+    assert predictor.global_step == 0 and predictor.config.model.use_bev is False

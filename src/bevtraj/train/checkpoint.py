@@ -16,10 +16,13 @@ import tempfile
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 from lightning.fabric.plugins.io.torch_io import TorchCheckpointIO
+
+if TYPE_CHECKING:
+    from bevtraj.train.config import ExperimentConfig
 
 CONFIG_KEY = "bevtraj_config"
 """Checkpoint entry holding the resolved experiment configuration (a plain dict)."""
@@ -191,3 +194,36 @@ def check_compatible(
     if diffs:
         shown = "; ".join(diffs[:6]) + (f"; ... ({len(diffs)} in all)" if len(diffs) > 6 else "")
         raise CheckpointError(f"checkpoint {path} was trained with a different config: {shown}")
+
+
+def write_model_checkpoint(
+    config: ExperimentConfig, path: str | Path, model: torch.nn.Module | None = None, seed: int = 0
+) -> Path:
+    """Save a model in the ``bevtraj train`` checkpoint format (state dict + resolved config).
+
+    For pipelines that need a checkpoint before (or without) training: export and latency
+    benchmarks, tests. ``bevtraj.load`` reads it like any trained checkpoint.
+
+    Args:
+        config: The experiment configuration the model is built from (stored in the file).
+        path: The ``.ckpt`` to write (atomically).
+        model: The model (default: ``build_model(config)`` with weights seeded by ``seed``).
+        seed: Seed of the fresh weights.
+
+    Returns:
+        The path.
+    """
+    from bevtraj.train.config import to_dict
+    from bevtraj.train.module import build_model
+
+    if model is None:
+        torch.manual_seed(seed)
+        model = build_model(config)
+    state = {f"model.{k}": v for k, v in model.state_dict().items()}
+    buffer = io.BytesIO()
+    torch.save(
+        {"state_dict": state, CONFIG_KEY: to_dict(config), FORMAT_KEY: FORMAT_VERSION, "global_step": 0},
+        buffer,
+    )
+    atomic_write_bytes(path, buffer.getvalue())
+    return Path(path)
