@@ -161,59 +161,94 @@ def plot_window(
     probs = pred.probs[index].detach().float().cpu().numpy()
     trajs = to_ego(batch, index, pred.trajs[index, :, :, :2])
     best = int(np.argmax(probs))
-    extras = pred.extras
-    locations: dict[str, Any] = extras.get("locations") or {}  # type: ignore[assignment]
 
     fig, axes = new_figure(2, 2, panel=(6.4, 5.0))
     (a, b), (c, d) = axes
-    sid = title or (batch.sample_ids[index] if batch.sample_ids else str(index))
-    fig.suptitle(sid, fontsize=10)
+    fig.suptitle(title or (batch.sample_ids[index] if batch.sample_ids else str(index)), fontsize=10)
+    _bev_panel(a, batch, index, bev_rgb, explained, trajs[best], float(probs[best]), best, range_m)
+    modes, goals = _modes_panel(
+        b, batch, index, pred, labels if labels is not None else bev_rgb, trajs, probs, range_m
+    )
+    faded = None if bev_rgb is None else faded_grey(bev_rgb)
+    drawn = _aggregation_panel(c, batch, index, pred.extras, faded, range_m)
+    decoder, refinement = _decoder_panel(d, batch, index, pred.extras, faded, best, trajs[best], range_m)
+    drawn.update(decoder)
+    out = save(fig, path, dpi=90)
+    return WindowPicture(out, bev_rgb, explained, modes, goals, drawn, refinement)
 
-    # (a) the BEV features
-    draw_image(a, bev_rgb, range_m)
-    draw_histories(a, batch, index)
-    draw_ground_truth(a, batch, index)
-    h, v = plot_xy(trajs[best])
+
+def _bev_panel(
+    ax: Axes,
+    batch: Batch,
+    index: int,
+    bev_rgb: np.ndarray | None,
+    explained: np.ndarray,
+    best_traj: np.ndarray,
+    best_prob: float,
+    best: int,
+    range_m: float,
+) -> None:
+    """(a) the BEV as RGB, the target's history, the ground truth and the most probable mode."""
+    draw_image(ax, bev_rgb, range_m)
+    draw_histories(ax, batch, index)
+    draw_ground_truth(ax, batch, index)
+    h, v = plot_xy(best_traj)
     outline = [patheffects.withStroke(linewidth=3.6, foreground="black")]
-    a.plot(
+    ax.plot(
         h,
         v,
         color="white",
         lw=2.0,
         zorder=5,
         path_effects=outline,
-        label=f"mode {best} (p = {probs[best]:.2f})",
+        label=f"mode {best} (p = {best_prob:.2f})",
     )
     what = (
         "no BEV (trajectory-only model)"
         if bev_rgb is None
         else f"BEV features, 3 principal components as RGB ({100 * explained.sum():.0f}% of the variance)"
     )
-    bev_axes(a, range_m, f"(a) {what}")
-    legend_beside(a)
+    bev_axes(ax, range_m, f"(a) {what}")
+    legend_beside(ax)
 
-    # (b) the prediction over the labels
-    draw_image(b, labels if labels is not None else bev_rgb, range_m)
-    draw_histories(b, batch, index)
-    draw_ground_truth(b, batch, index)
-    modes = draw_modes(b, trajs, probs)
-    goals = None if pred.goals is None else draw_goals(b, to_ego(batch, index, pred.goals[index]))
-    bev_axes(
-        b, range_m, "(b) modes and SGCP goals" + (" over the label raster" if labels is not None else "")
-    )
-    legend_beside(b)
 
-    drawn: dict[str, np.ndarray] = {}
-    # (c) the aggregations: encoder BDA and SGCP's BDA
-    faded = None if bev_rgb is None else faded_grey(bev_rgb)
-    draw_image(c, faded, range_m)
-    draw_histories(c, batch, index)
-    drawn["encoder_bda"] = _dots(
-        c, _points(_last(locations.get("encoder_bda")), index), "tab:cyan", "encoder BDA samples"
-    )
-    drawn["sgcp_bda"] = _dots(
-        c, _points(_last(locations.get("sgcp_bda")), index), "tab:orange", "SGCP BDA samples"
-    )
+def _modes_panel(
+    ax: Axes,
+    batch: Batch,
+    index: int,
+    pred: Prediction,
+    background: np.ndarray | None,
+    trajs: np.ndarray,
+    probs: np.ndarray,
+    range_m: float,
+) -> tuple[DrawnModes, np.ndarray | None]:
+    """(b) every mode with its probability in the legend, the SGCP goals, over the labels."""
+    draw_image(ax, background, range_m)
+    draw_histories(ax, batch, index)
+    draw_ground_truth(ax, batch, index)
+    modes = draw_modes(ax, trajs, probs)
+    goals = None if pred.goals is None else draw_goals(ax, to_ego(batch, index, pred.goals[index]))
+    over = " over the label raster" if batch.bev_labels is not None else ""
+    bev_axes(ax, range_m, f"(b) modes and SGCP goals{over}")
+    legend_beside(ax)
+    return modes, goals
+
+
+def _aggregation_panel(
+    ax: Axes, batch: Batch, index: int, extras: dict[str, Any], background: np.ndarray | None, range_m: float
+) -> dict[str, np.ndarray]:
+    """(c) the last-layer sampling points of the encoder's BDA and SGCP's BDA, and their tokens."""
+    locations: dict[str, Any] = extras.get("locations") or {}
+    draw_image(ax, background, range_m)
+    draw_histories(ax, batch, index)
+    drawn = {
+        "encoder_bda": _dots(
+            ax, _points(_last(locations.get("encoder_bda")), index), "tab:cyan", "encoder BDA samples"
+        ),
+        "sgcp_bda": _dots(
+            ax, _points(_last(locations.get("sgcp_bda")), index), "tab:orange", "SGCP BDA samples"
+        ),
+    }
     for key, marker, colour, label in (
         ("encoder_bda_positions", "x", "tab:blue", "encoder BDA tokens"),
         ("sgcp_token_positions", "+", "tab:red", "SGCP BDA tokens"),
@@ -221,23 +256,37 @@ def plot_window(
         tokens = extras.get(key)
         if isinstance(tokens, torch.Tensor):
             h, v = plot_xy(to_ego(batch, index, tokens[index]))
-            c.scatter(h, v, marker=marker, s=16, color=colour, linewidths=0.8, zorder=6, label=label)
+            ax.scatter(h, v, marker=marker, s=16, color=colour, linewidths=0.8, zorder=6, label=label)
     empty = not (len(drawn["encoder_bda"]) or len(drawn["sgcp_bda"]))
     bev_axes(
-        c, range_m, "(c) BEV aggregation: where BDA and SGCP sample" + (" (none: no BEV)" if empty else "")
+        ax, range_m, "(c) BEV aggregation: where BDA and SGCP sample" + (" (none: no BEV)" if empty else "")
     )
-    legend_beside(c)
+    legend_beside(ax)
+    return drawn
 
-    # (d) ITP around the goals, ITR along the most probable mode, layer by layer
-    draw_image(d, faded, range_m)
-    draw_histories(d, batch, index)
-    drawn["itp"] = _dots(d, _points(locations.get("itp"), index), "tab:purple", "ITP samples, all modes")
+
+def _decoder_panel(
+    ax: Axes,
+    batch: Batch,
+    index: int,
+    extras: dict[str, Any],
+    background: np.ndarray | None,
+    best: int,
+    best_traj: np.ndarray,
+    range_m: float,
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """(d) ITP's sampling around every goal, each ITR layer's along the most probable mode (any
+    tokens-per-step T'), and that mode after ITP and after each ITR layer; zoomed on them."""
+    locations: dict[str, Any] = extras.get("locations") or {}
+    draw_image(ax, background, range_m)
+    draw_histories(ax, batch, index)
+    drawn = {"itp": _dots(ax, _points(locations.get("itp"), index), "tab:purple", "ITP samples, all modes")}
     itr_layers = locations.get("itr") or []
     cmap = matplotlib.colormaps["viridis"]
     for layer, value in enumerate(itr_layers):
-        layer_colour = cmap(0.15 + 0.75 * layer / max(len(itr_layers) - 1, 1))
+        colour = cmap(0.15 + 0.75 * layer / max(len(itr_layers) - 1, 1))
         drawn[f"itr_{layer + 1}"] = _dots(
-            d, _points(value, index, best), layer_colour, f"ITR {layer + 1} samples, mode {best}"
+            ax, _points(value, index, best), colour, f"ITR {layer + 1} samples, mode {best}"
         )
     refinement: dict[str, np.ndarray] = {}
     layer_trajs = extras.get("layer_trajs")
@@ -247,21 +296,11 @@ def plot_window(
             refinement[name] = to_ego(batch, index, traj[index, best, :, :2])
             h, v = plot_xy(refinement[name])
             shade = 0.25 + 0.6 * stage / max(len(layer_trajs) - 1, 1)
-            d.plot(
-                h,
-                v,
-                color=(1.0 - shade, 0.1, shade),
-                lw=1.4,
-                zorder=7,
-                label=f"mode {best} after {name.upper().replace('_', ' ')}",
-            )
-    gt = draw_ground_truth(d, batch, index)
-    bev_axes(
-        d,
-        range_m,
-        "(d) ITP and ITR: where the decoder samples" + ("" if drawn["itp"].size else " (none: no BEV)"),
-    )
-    zoom(d, [*drawn.values(), *refinement.values(), gt, trajs[best]], range_m)
-    legend_beside(d)
-    out = save(fig, path, dpi=90)
-    return WindowPicture(out, bev_rgb, explained, modes, goals, drawn, refinement)
+            label = f"mode {best} after {name.upper().replace('_', ' ')}"
+            ax.plot(h, v, color=(1.0 - shade, 0.1, shade), lw=1.4, zorder=7, label=label)
+    gt = draw_ground_truth(ax, batch, index)
+    none = "" if drawn["itp"].size else " (none: no BEV)"
+    bev_axes(ax, range_m, f"(d) ITP and ITR: where the decoder samples{none}")
+    zoom(ax, [*drawn.values(), *refinement.values(), gt, best_traj], range_m)
+    legend_beside(ax)
+    return drawn, refinement
