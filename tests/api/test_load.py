@@ -101,14 +101,16 @@ def test_sensor_and_label_checkpoints(make_checkpoint: Callable[..., Path], toy_
     batch = lidar.scene_batch(toy_scene, 40, agents=["car1"])
     bev = lidar.bev(batch)
     assert bev is not None and bev.shape == (1, lidar.config.model.bev_channels, 64, 64)
-    with pytest.raises(DataError, match="no sensor frame"):
+    with pytest.raises(
+        DataError, match=r"no lidar at 'now', which this checkpoint reads .*steps that have them: \[40\]"
+    ):
         lidar.predict_scene(toy_scene, 41)
     labels = bevtraj.load(make_checkpoint("sensor.mode=labels"))
     assert not labels.uses_sensors
     labels_bev = labels.bev(labels.scene_batch(toy_scene, 40, agents=["car1"]))
     assert labels_bev is not None
     torch.testing.assert_close(labels_bev[0], torch.from_numpy(toy_scene.bev_labels[40]).float())
-    with pytest.raises(DataError, match="no BEV label raster"):
+    with pytest.raises(DataError, match="no bev_labels at 'now'"):
         labels.predict_scene(toy_scene, 45)
     precomputed = bevtraj.load(make_checkpoint("sensor.mode=precomputed"))
     with pytest.raises(DataError, match="bev_features="):

@@ -76,7 +76,12 @@ def test_viz_errors_are_one_line(
         ]
     )
     err = capsys.readouterr().err
-    assert code == 2 and message in err and err.count("\n") == 1 and err.startswith("bevtraj viz: error:")
+    assert (
+        code == 2
+        and message in err
+        and err.count("\n") == 1
+        and err.startswith(f"bevtraj viz {args[0]}: error:")
+    )
 
 
 def test_channels_of_a_model_without_bev(

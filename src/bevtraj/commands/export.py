@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
+
+from bevtraj.checks import int_at_least
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -18,18 +21,20 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     from bevtraj.export.spec import DEFAULT_MAX_POINTS, DEFAULT_OPSET
 
-    parser.add_argument("checkpoint", metavar="CKPT", help="a .ckpt from `bevtraj train`")
-    parser.add_argument("--out", required=True, help="output .onnx file")
+    parser.add_argument("checkpoint", type=Path, metavar="CKPT", help="a .ckpt from `bevtraj train`")
+    parser.add_argument("--out", type=Path, required=True, help="output .onnx file")
     parser.add_argument(
         "--input", default="auto", choices=("auto", "none", "bev", "lidar"), help="input kind"
     )
     parser.add_argument(
         "--opset", type=int, default=DEFAULT_OPSET, help=f"ONNX opset (default {DEFAULT_OPSET})"
     )
-    parser.add_argument("--batch-size", type=int, default=1, metavar="B", help="windows per call (default 1)")
+    parser.add_argument(
+        "--batch-size", type=int_at_least(1), default=1, metavar="B", help="windows per call (default 1)"
+    )
     parser.add_argument(
         "--max-points",
-        type=int,
+        type=int_at_least(1),
         default=DEFAULT_MAX_POINTS,
         metavar="P",
         help=f"LiDAR points per window, kind lidar (default {DEFAULT_MAX_POINTS})",
@@ -44,21 +49,18 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bevtraj.data.schema import DataError
+    from bevtraj.checks import check_output_file
     from bevtraj.export.onnx_export import export_onnx, verify_onnx
-    from bevtraj.train.checkpoint import CheckpointError
 
-    try:
-        info = export_onnx(
-            args.checkpoint,
-            args.out,
-            kind=args.input,
-            opset=args.opset,
-            batch_size=args.batch_size,
-            max_points=args.max_points,
-        )
-    except CheckpointError as err:
-        raise DataError(str(err)) from None
+    check_output_file(args.out, "--out", (".onnx",))
+    info = export_onnx(
+        args.checkpoint,
+        args.out,
+        kind=args.input,
+        opset=args.opset,
+        batch_size=args.batch_size,
+        max_points=args.max_points,
+    )
     shapes = ", ".join(f"{name} {tuple(shape)}" for name, shape in info.inputs.items())
     print(f"wrote {info.path} (input {info.kind}, opset {info.opset}, {info.seconds:.1f} s): {shapes}")
     if args.verify:

@@ -12,7 +12,10 @@ The data default to the checkpoint's validation split (as ``bevtraj predict``).
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
+
+from bevtraj.checks import device, int_at_least
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -26,14 +29,18 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     scene = kinds.add_parser("scene", help="one scene step: every agent, the joint worlds after matching")
     channels = kinds.add_parser("channels", help="one window: a page of BEV channels")
     for p in (window, scene, channels):
-        p.add_argument("--checkpoint", required=True, metavar="CKPT", help="a .ckpt from `bevtraj train`")
-        p.add_argument("--out", required=True, help="output PNG")
+        p.add_argument(
+            "--checkpoint", type=Path, required=True, metavar="CKPT", help="a .ckpt from `bevtraj train`"
+        )
+        p.add_argument("--out", type=Path, required=True, help="output PNG")
         p.add_argument("--source", default=None, help="dataset adapter (default: the checkpoint's)")
         p.add_argument("--root", default=None, help="dataset folder (default: the checkpoint's)")
         p.add_argument("--split", default=None, help="split (default: the checkpoint's validation split)")
-        p.add_argument("--device", default="cpu", help="torch device")
+        p.add_argument("--device", type=device, default="cpu", help="torch device")
     for p in (window, channels):
-        p.add_argument("--index", type=int, default=0, metavar="I", help="window of the split (default 0)")
+        p.add_argument(
+            "--index", type=int_at_least(0), default=0, metavar="I", help="window of the split (default 0)"
+        )
     channels.add_argument(
         "--channels", default=None, metavar="C,C,...", help="channel indices (default: the first 16)"
     )
@@ -42,7 +49,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--time", type=int, default=None, metavar="T", help="scene step of 'now' (default: see docs)"
     )
     scene.add_argument(
-        "--worlds", type=int, default=6, metavar="S", help="joint worlds (default 6, at most K)"
+        "--worlds", type=int_at_least(1), default=6, metavar="S", help="joint worlds (default 6, at most K)"
     )
     window.set_defaults(func=run_window)
     scene.set_defaults(func=run_scene)
@@ -52,14 +59,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def _predictor(args: argparse.Namespace) -> Any:
-    from bevtraj.data.schema import DataError
-    from bevtraj.train.checkpoint import CheckpointError
+    from bevtraj.checks import check_output_file
     from bevtraj.train.predictor import CheckpointPredictor
 
-    try:
-        return CheckpointPredictor(args.checkpoint, args.device)
-    except CheckpointError as err:
-        raise DataError(str(err)) from None
+    check_output_file(args.out, "--out", (".png",))
+    return CheckpointPredictor(args.checkpoint, args.device)
 
 
 def _window_batch(args: argparse.Namespace, predictor: Any) -> Any:

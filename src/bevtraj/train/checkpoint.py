@@ -21,6 +21,8 @@ from typing import TYPE_CHECKING, Any
 import torch
 from lightning.fabric.plugins.io.torch_io import TorchCheckpointIO
 
+from bevtraj.errors import InputError
+
 if TYPE_CHECKING:
     from bevtraj.train.config import ExperimentConfig
 
@@ -32,7 +34,7 @@ COMPATIBILITY_SECTIONS: tuple[str, ...] = ("preset", "model", "sensor")
 """Config sections that must match for a checkpoint's weights to fit the run's model."""
 
 
-class CheckpointError(ValueError):
+class CheckpointError(InputError):
     """A checkpoint that cannot be used: missing, truncated, not ours, or from another config."""
 
 

@@ -20,6 +20,7 @@ from torch.utils.data import DataLoader, Dataset, Subset
 from bevtraj.conventions import FUTURE_STEPS
 from bevtraj.data.collate import collate_samples, split_batch
 from bevtraj.data.dataset import WindowDataset
+from bevtraj.data.inputs import BEV_LABELS, describe, inputs_at, keep_sensor_inputs
 from bevtraj.data.schema import Batch, DataError, Sample, Scene
 from bevtraj.data.sources.base import Source, make_source
 from bevtraj.data.windows import make_sample, windows_at
@@ -27,6 +28,7 @@ from bevtraj.prediction import Prediction, Predictor, WorldPrediction, concat_pr
 from bevtraj.progress import progress as progress_bar
 from bevtraj.train.checkpoint import CheckpointError, atomic_write_bytes, checkpoint_config, read_checkpoint
 from bevtraj.train.config import ConfigError, ExperimentConfig, from_dict
+from bevtraj.train.datamodule import model_inputs
 from bevtraj.train.module import build_model
 
 _PREFIX = "model."
@@ -44,6 +46,7 @@ class CheckpointPredictor:
         model: The rebuilt model, in eval mode.
         uses_sensors: Whether batches need sensor inputs (False for the trajectory-only variant and
             for the ``labels`` / ``precomputed`` BEV modes).
+        sensor_inputs: The inputs the model reads at "now" (windows without them are selected out).
         global_step: Optimizer steps of the checkpoint.
 
     Raises:
@@ -61,17 +64,10 @@ class CheckpointPredictor:
             raise CheckpointError(f"checkpoint {self.path}: its stored config is unusable ({err})") from err
         self.device = torch.device(device)
         self.model = build_model(self.config)
-        state = {k[len(_PREFIX) :]: v for k, v in checkpoint["state_dict"].items() if k.startswith(_PREFIX)}
-        expected = set(self.model.state_dict())
-        missing, extra = sorted(expected - set(state)), sorted(set(state) - expected)
-        if missing or extra:
-            raise CheckpointError(
-                f"checkpoint {self.path}: weights do not fit the model of its config "
-                f"(missing {missing[:3]}, unexpected {extra[:3]})"
-            )
-        self.model.load_state_dict(state)
+        self.model.load_state_dict(model_weights(checkpoint, self.model.state_dict(), self.path))
         self.model.to(self.device).eval()
         self.uses_sensors = self.config.uses_sensors
+        self.sensor_inputs = model_inputs(self.config)
         self.global_step = int(checkpoint.get("global_step", 0))
 
     @property
@@ -144,21 +140,21 @@ class CheckpointPredictor:
         windows = windows_at(scene, time_index, agents)
         t = windows[0].time_index
         where = f"scene {scene.name!r} time index {t}"
-        if self.uses_sensors and t not in scene.sensors:
-            steps = sorted(scene.sensors)
-            raise DataError(
-                f"{where}: no sensor frame, and this checkpoint reads sensors "
-                f"(steps with sensors: {steps[:8] or 'none'})"
-            )
         mode = self.config.sensor.mode if self.uses_bev else None
-        if mode == "labels" and t not in scene.bev_labels:
-            raise DataError(f"{where}: no BEV label raster, which this checkpoint reads (sensor.mode labels)")
+        need = set(self.sensor_inputs) | ({BEV_LABELS} if mode == "labels" else set())
+        missing = need - inputs_at(scene, t)
+        if missing:
+            steps = sorted(scene.sensors if missing - {BEV_LABELS} else scene.bev_labels)
+            raise DataError(
+                f"{where}: no {describe(missing)} at 'now', which this checkpoint reads (sensor.mode "
+                f"{mode!r}; steps that have them: {steps[:8] or 'none'})"
+            )
         if mode == "precomputed" and bev_features is None:
             raise DataError(f"{where}: this checkpoint reads precomputed BEV features; pass bev_features=")
-        samples = [
-            make_sample(scene, w, max_agents=self.config.data.max_agents, sensors=self.uses_sensors)
-            for w in windows
-        ]
+        max_agents = self.config.data.max_agents
+        samples = [make_sample(scene, w, max_agents=max_agents, sensors=self.uses_sensors) for w in windows]
+        if self.sensor_inputs:  # a LiDAR model gets no images, as in WindowDataset
+            samples = [keep_sensor_inputs(sample, self.sensor_inputs) for sample in samples]
         batch = collate_samples(samples)
         if bev_features is not None:
             batch.bev_features = bev_features.float().unsqueeze(0).expand(len(samples), -1, -1, -1)
@@ -193,6 +189,36 @@ class CheckpointPredictor:
         batch = self.scene_batch(scene, time_index, agents, bev_features)
         parts = [self.predict(part) for part in split_batch(batch, batch_size)]
         return concat_predictions(parts)
+
+
+def model_weights(
+    checkpoint: dict[str, Any], expected: dict[str, torch.Tensor], path: Path
+) -> dict[str, torch.Tensor]:
+    """The model's weights from a checkpoint's ``state_dict``, checked against the model's own.
+
+    Raises:
+        CheckpointError: A missing or unexpected tensor, or one of another shape (named, with both
+            shapes), e.g. weights of another ``num_modes`` than the stored config says.
+    """
+    raw = checkpoint["state_dict"]
+    if not isinstance(raw, dict):
+        raise CheckpointError(f"checkpoint {path}: 'state_dict' is not a mapping of tensors")
+    state = {k[len(_PREFIX) :]: v for k, v in raw.items() if str(k).startswith(_PREFIX)}
+    missing, extra = sorted(set(expected) - set(state)), sorted(set(state) - set(expected))
+    if missing or extra:
+        raise CheckpointError(
+            f"checkpoint {path}: weights do not fit the model of its config "
+            f"(missing {missing[:3]}, unexpected {extra[:3]})"
+        )
+    for name, tensor in state.items():
+        if not isinstance(tensor, torch.Tensor):
+            raise CheckpointError(f"checkpoint {path}: weight {name!r} is not a tensor")
+        if tensor.shape != expected[name].shape:
+            raise CheckpointError(
+                f"checkpoint {path}: weight {name!r} has shape {tuple(tensor.shape)}, but the model of its "
+                f"config needs {tuple(expected[name].shape)} (weights and config disagree)"
+            )
+    return state
 
 
 def _to_cpu(value: Any) -> Any:
@@ -247,7 +273,12 @@ def dataset_for(
     src, split = source_for(predictor, source, root, split)
     data = predictor.config.data
     ds: Dataset[Sample] = WindowDataset(
-        src, split, max_agents=data.max_agents, sensors=predictor.uses_sensors, cache_size=data.cache_size
+        src,
+        split,
+        max_agents=data.max_agents,
+        sensors=predictor.uses_sensors,
+        cache_size=data.cache_size,
+        require=predictor.sensor_inputs,
     )
     if max_samples is not None:
         ds = Subset(ds, range(min(max_samples, len(ds))))  # type: ignore[arg-type]
@@ -356,11 +387,17 @@ def read_predictions(path: str | Path) -> dict[str, np.ndarray]:
     return out
 
 
-def checkpoint_data_defaults(args: argparse.Namespace) -> dict[str, Any]:
+def checkpoint_data_defaults(
+    args: argparse.Namespace, config: ExperimentConfig | None = None
+) -> dict[str, Any]:
     """Fill ``bevtraj evaluate --checkpoint`` arguments from the checkpoint's data config.
 
     Sets ``args.model = "checkpoint"`` when unset, and ``args.source`` / ``args.root`` /
     ``args.split`` (the validation split) when they were not given.
+
+    Args:
+        args: The parsed ``evaluate`` arguments.
+        config: The checkpoint's configuration when it was read already (else it is read here).
 
     Returns:
         The source options to build it with (the checkpoint's, when its source is used).
@@ -368,8 +405,10 @@ def checkpoint_data_defaults(args: argparse.Namespace) -> dict[str, Any]:
     Raises:
         CheckpointError: When the checkpoint cannot be read.
     """
-    checkpoint = read_checkpoint(args.checkpoint)
-    data = from_dict(checkpoint_config(checkpoint, args.checkpoint), str(args.checkpoint)).data
+    if config is None:
+        checkpoint = read_checkpoint(args.checkpoint)
+        config = from_dict(checkpoint_config(checkpoint, args.checkpoint), str(args.checkpoint))
+    data = config.data
     if args.model is None:
         args.model = "checkpoint"
     same = args.source is None or args.source == data.source

@@ -29,6 +29,8 @@ from lightning.pytorch.callbacks import Callback, ModelCheckpoint, TQDMProgressB
 from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 from lightning.pytorch.strategies import DDPStrategy
 
+from bevtraj.checks import check_output_dir
+from bevtraj.errors import InputError
 from bevtraj.train.checkpoint import (
     AtomicCheckpointIO,
     CheckpointError,
@@ -203,7 +205,8 @@ def build_trainer(
         gradient_clip_val=cfg.optim.grad_clip or None,
         gradient_clip_algorithm="norm",
         accumulate_grad_batches=tc.accumulate_grad_batches,
-        check_val_every_n_epoch=tc.val_every_n_epochs,
+        check_val_every_n_epoch=None if tc.val_every_n_steps else tc.val_every_n_epochs,
+        val_check_interval=tc.val_every_n_steps or None,
         log_every_n_steps=tc.log_every_n_steps,
         enable_progress_bar=tc.progress_bar,
         enable_model_summary=tc.progress_bar,
@@ -222,6 +225,47 @@ def build_trainer(
 
 def _limit(value: float) -> float | int:
     return int(value) if value > 1 else float(value)
+
+
+def check_run_folder(cfg: ExperimentConfig) -> None:
+    """Refuse to start a fresh run over an earlier run's checkpoints (``train.resume`` / ``overwrite``).
+
+    Also refuses a run folder that could not be created, and an accelerator this machine lacks,
+    before anything is built.
+
+    Raises:
+        ConfigError: The run folder holds checkpoints and neither ``train.resume`` nor
+            ``train.overwrite`` is set, or the folder / accelerator is unusable.
+    """
+    run_dir = cfg.run_dir()
+    try:
+        check_output_dir(run_dir, "train.out_dir / train.name")
+    except InputError as err:
+        raise ConfigError(str(err)) from None
+    check_accelerator(cfg.train.accelerator)
+    if cfg.train.resume is not None:
+        return
+    earlier = sorted(cfg.checkpoint_dir().glob("*.ckpt"))
+    if not earlier:
+        return
+    if cfg.train.overwrite:
+        for path in earlier:
+            path.unlink()
+        return
+    raise ConfigError(
+        f"run folder {run_dir} already holds an earlier run's checkpoints "
+        f"({', '.join(p.name for p in earlier)}); resume it with train.resume=last, replace it with "
+        "train.overwrite=true, or choose another train.name"
+    )
+
+
+def check_accelerator(accelerator: str) -> None:
+    """Refuse ``train.accelerator`` ``gpu`` / ``cuda`` / ``mps`` on a machine without one."""
+    name = str(accelerator).lower()
+    if name in ("gpu", "cuda") and not torch.cuda.is_available():
+        raise ConfigError(f"train.accelerator={accelerator}: CUDA is not available on this machine")
+    if name == "mps" and not torch.backends.mps.is_available():
+        raise ConfigError(f"train.accelerator={accelerator}: MPS is not available on this machine")
 
 
 def resolve_resume(cfg: ExperimentConfig) -> Path | None:
@@ -273,7 +317,8 @@ def fit(
     callbacks: Sequence[Callback] = (),
     loggers: bool = True,
 ) -> FitResult:
-    """Train ``cfg`` (or resume it); checks the resume checkpoint before anything is built.
+    """Train ``cfg`` (or resume it); checks the run folder and the resume checkpoint before anything
+    is built (:func:`check_run_folder`: an earlier run is never overwritten by accident).
 
     Args:
         cfg: The experiment configuration.
@@ -285,6 +330,7 @@ def fit(
     Returns:
         Paths of the best and last checkpoints and the trained module.
     """
+    check_run_folder(cfg)
     resume = resolve_resume(cfg)
     pl.seed_everything(cfg.train.seed, workers=True, verbose=False)
     if model is None:
