@@ -53,7 +53,8 @@ class WorldPrediction(Prediction):
         trajs_world: (B, K, T, 2) float64 predicted means in the dataset's world frame (metres).
         goals_world: (B, K, 2) float64 goals in the world frame (the modes' end points for
             predictors without goals).
-        trajs_ego: (B, K, T, 2) float64 predicted means in the ego (BEV) frame at "now".
+        trajs_ego: (B, K, T, 2) float64 predicted means in the ego (BEV) frame at "now" (from the
+            batch's float32 ``target_to_ego``: about 1e-5 m of rounding 100 m from the ego).
         target_world: (B, 3) float64 pose (x, y, yaw) of each target frame in the world frame.
         target_to_ego: (B, 3) float64 pose of each target frame in the ego frame.
         sample_ids: B ids ``<scene>/<time_index>/<target_id>``.

@@ -43,8 +43,9 @@ def test_predict_scene_frames(make_checkpoint: Callable[..., Path], toy_scene: S
         np.testing.assert_allclose(
             pred.goals_world[i].numpy(), pose.apply_points(pred.goals_target[i].double().numpy()), atol=1e-6
         )
+        # the ego frame comes from the batch's target_to_ego, which the contract stores as float32
         np.testing.assert_allclose(
-            pred.trajs_ego[i].numpy(), ego.inverse().apply_points(pred.trajs_world[i].numpy()), atol=1e-6
+            pred.trajs_ego[i].numpy(), ego.inverse().apply_points(pred.trajs_world[i].numpy()), atol=1e-4
         )
 
 

@@ -45,9 +45,10 @@ def test_trajectory_model_matches_pytorch_on_scenarionet(
     ckpt = make_checkpoint(*overrides)
     info = export_onnx(ckpt, tmp_path / "model.onnx", batch_size=4)
     assert info.kind == ("none" if "use_bev" in overrides[0] else "bev")
-    assert info.inputs["agents_past"] == (4, 32, 21, 16)  # the checkpoint's N = 32 slots
-    # 6 windows spread over the split, with N = 12 slots: the runtime pads them to N = 32 and splits
-    # them into 4 + 2 (padded to 4); padding must change nothing.
+    n = CheckpointPredictor(ckpt).config.data.max_agents
+    assert info.inputs["agents_past"] == (4, n, 21, 16) and n > 12  # the checkpoint's N slots
+    # 6 windows spread over the split, with N = 12 slots: the runtime pads them to the exported N and
+    # splits them into 4 + 2 (padded to 4); padding must change nothing.
     batch = collate_samples([mini_val[i] for i in np.linspace(0, len(mini_val) - 1, 6).astype(int)])
     if info.kind == "bev":
         gen = torch.Generator().manual_seed(1)
