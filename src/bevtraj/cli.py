@@ -2,7 +2,9 @@
 
 Each subcommand lives in its own module under :mod:`bevtraj.commands` and exposes
 ``add_parser(subparsers) -> argparse.ArgumentParser`` whose parser sets ``func=run``; the modules
-are discovered here, so adding a command never touches this file.
+are discovered here, so adding a command never touches this file. The global ``--quiet`` (before
+the command) turns off every progress bar (:mod:`bevtraj.progress`) and sets the command's own
+``--no-progress`` when it has one.
 
 Errors: every expected failure (an :class:`~bevtraj.errors.InputError` such as bad data, config,
 checkpoint, device, output path or argument, or a missing / unreadable file) is one line on stderr,
@@ -25,6 +27,7 @@ from typing import Any, NoReturn
 
 from bevtraj import commands
 from bevtraj.errors import InputError
+from bevtraj.progress import set_quiet
 
 EXPECTED_ERRORS: tuple[type[BaseException], ...] = (
     InputError,
@@ -69,6 +72,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="bevtraj",
         description="Map-free, sensor-based multimodal trajectory prediction in bird's-eye view.",
     )
+    parser.add_argument(
+        "-q", "--quiet", action="store_true", help="no progress bars (put it before the command)"
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
         module = importlib.import_module(f"{commands.__name__}.{info.name}")
@@ -89,6 +95,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     prog = str(args.command_prog)
+    set_quiet(args.quiet)
+    if args.quiet and hasattr(args, "no_progress"):
+        args.no_progress = True
     with warnings_as_lines(prog):
         try:
             return int(func(args) or 0)
@@ -102,6 +111,8 @@ def main(argv: list[str] | None = None) -> int:
             traceback.print_exc()
             print(f"{prog}: internal error: {BUG_REPORT}", file=sys.stderr)
             return 1
+        finally:
+            set_quiet(False)
 
 
 def one_line(err: object) -> str:

@@ -25,9 +25,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    from bevtraj.progress import is_quiet
     from bevtraj.train.config import ConfigError, load_config, to_yaml
 
-    cfg = load_config(args.config, args.overrides)
+    overrides = [*args.overrides, "train.progress_bar=false"] if is_quiet() else args.overrides
+    cfg = load_config(args.config, overrides)
     if args.print_config:
         print(to_yaml(cfg), end="")
         return 0
