@@ -12,6 +12,8 @@ Switches (paper ablations):
     (target frame, DAB-style) as its deformable reference points and positional queries, and the
     goal / displacement losses are zero.
   * ``positional_keys``: explicit positional keys in the ITP/ITR deformable attention (Table IX).
+  * ``decoder.bev_attention``: ``"deformable"`` (paper) or ``"vanilla"``: ITP / ITR attend to every
+    BEV cell with global attention instead (the runtime ablation, Table VII).
   * ``sgcp_reference``: which encodings of the target history predict the decoder-side BDA
     reference points: ``"ego"``, ``"target"`` or ``"both"`` (Table VIII).
   * ``use_bev``: False = trajectory-only variant: no BEV input, every BEV branch (encoder BDA,
@@ -37,6 +39,7 @@ from dataclasses import dataclass, field, replace
 from bevtraj.conventions import BEV_RANGE_M, BEV_SIZE, FUTURE_STEPS, PAST_STEPS, BEVClass
 from bevtraj.geometry import BEVGrid
 from bevtraj.model.encoder_config import BDAConfig, EncoderConfig, encoder_preset
+from bevtraj.nn.global_attention import BEV_ATTENTIONS
 
 SGCP_REFERENCES: tuple[str, ...] = ("ego", "target", "both")
 
@@ -70,6 +73,8 @@ class DecoderConfig:
         cumulative: ITP per-step outputs are displacements summed over time.
         steps_per_token: Future steps each ITP / ITR token stands for (paper: 1, a token per step;
             5 = 2 Hz tokens, 5x fewer decoder tokens; every step is still predicted).
+        bev_attention: How ITP / ITR read the BEV: ``"deformable"`` (paper) or ``"vanilla"``
+            (global attention over every cell, :mod:`bevtraj.nn.global_attention`; Table VII).
     """
 
     num_heads: int = 8
@@ -90,6 +95,7 @@ class DecoderConfig:
     anchor: str = "none"
     cumulative: bool = False
     steps_per_token: int = 1
+    bev_attention: str = "deformable"
 
 
 ANCHORS: tuple[str, ...] = ("none", "goal")
@@ -222,6 +228,7 @@ def validate_config(cfg: ModelConfig) -> None:
         ("loss.recipe", cfg.loss.recipe, LOSS_RECIPES),
         ("loss.goal_loss", cfg.loss.goal_loss, GOAL_LOSSES),
         ("loss.mode_target", cfg.loss.mode_target, MODE_TARGETS),
+        ("decoder.bev_attention", cfg.decoder.bev_attention, BEV_ATTENTIONS),
     )
     for name, value, allowed in choices:
         if value not in allowed:

@@ -24,7 +24,7 @@ from bevtraj.model.config import ModelConfig
 from bevtraj.model.decoder.anchor import constant_acceleration_path
 from bevtraj.model.decoder.gmm_head import GMMHead
 from bevtraj.model.scaling import output_scale
-from bevtraj.nn.deformable_attention import DeformableAttention
+from bevtraj.nn.global_attention import bev_attention
 from bevtraj.nn.mlp import MLP
 from bevtraj.nn.positional import sine_embedding
 
@@ -67,7 +67,8 @@ class InitialTrajectoryPrediction(nn.Module):
         self.ctx_attn = nn.MultiheadAttention(d, dec.num_heads, dropout=dec.dropout, batch_first=True)
         self.norm1, self.norm3 = nn.LayerNorm(d), nn.LayerNorm(d)
         if cfg.use_bev:
-            self.deform = DeformableAttention(
+            self.deform = bev_attention(
+                dec.bev_attention,
                 d,
                 dec.num_heads,
                 dec.num_points,

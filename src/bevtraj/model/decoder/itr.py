@@ -18,7 +18,7 @@ from bevtraj.geometry import se2_apply
 from bevtraj.model.config import ModelConfig
 from bevtraj.model.decoder.gmm_head import GMMHead
 from bevtraj.model.decoder.itp import StageOutput
-from bevtraj.nn.deformable_attention import DeformableAttention
+from bevtraj.nn.global_attention import bev_attention
 from bevtraj.nn.mlp import MLP
 from bevtraj.nn.positional import sine_embedding
 
@@ -42,7 +42,8 @@ class RefinementLayer(nn.Module):
         self.ctx_attn = nn.MultiheadAttention(d, dec.num_heads, dropout=dec.dropout, batch_first=True)
         self.norm_t, self.norm_m, self.norm_c, self.norm_f = (nn.LayerNorm(d) for _ in range(4))
         if cfg.use_bev:
-            self.deform = DeformableAttention(
+            self.deform = bev_attention(
+                dec.bev_attention,
                 d,
                 dec.num_heads,
                 dec.num_points,
