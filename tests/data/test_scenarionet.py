@@ -227,3 +227,16 @@ def test_short_scene_has_no_windows_and_bad_scenarios_are_errors(tmp_path: Path)
         source.load_scene("scene-none")
     with pytest.warns(UserWarning, match="skipped 3 of 4"):
         assert len(WindowDataset(source, "all")) == 0
+
+
+def test_tags_from_metadata_where_present(tmp_path: Path, source: ScenarioNetSource) -> None:
+    tagged = scenario("scene-tagged")
+    tagged["metadata"]["description"] = "Night, parked cars, peds crossing"
+    tagged["metadata"]["tags"] = ["rain", "fog"]  # unknown names are dropped
+    write(tmp_path / "sd_tagged.pkl", tagged)
+    write(tmp_path / "sd_plain.pkl", scenario("scene-plain"))
+    local = ScenarioNetSource(tmp_path)
+    assert local.load_scene("scene-tagged").tags == {"night", "rain"}
+    assert local.load_scene("scene-plain").tags == frozenset()
+    # The real nuScenes-mini conversions carry no description: no tags, no guessing.
+    assert all(source.load_scene(n).tags == frozenset() for n in source.scene_names("mini_val"))

@@ -12,6 +12,7 @@ from tqdm import tqdm
 from bevtraj.conventions import MAX_AGENTS
 from bevtraj.data.schema import DataError, Sample, Scene, Window
 from bevtraj.data.sources.base import Source
+from bevtraj.data.targets import ego_windows
 from bevtraj.data.windows import make_sample
 
 
@@ -29,6 +30,8 @@ class WindowDataset(Dataset[Sample]):
         sensors: Attach sensor inputs (LiDAR, cameras) to the samples.
         cache_size: Number of scenes kept in memory (>= 1).
         progress: Show a progress bar while the index is built.
+        ego_targets: Also predict the ego at every frame of the source's windows where it has a
+            full future (:func:`bevtraj.data.targets.ego_windows`).
     """
 
     def __init__(
@@ -40,6 +43,7 @@ class WindowDataset(Dataset[Sample]):
         sensors: bool = True,
         cache_size: int = 8,
         progress: bool = False,
+        ego_targets: bool = False,
     ) -> None:
         if cache_size < 1:
             raise ValueError(f"cache_size must be >= 1, got {cache_size}")
@@ -55,7 +59,10 @@ class WindowDataset(Dataset[Sample]):
         for name in tqdm(names, desc=f"indexing {source.name}/{split}", unit="scene", disable=not progress):
             try:
                 scene = self._load(name)
-                self.windows.extend(source.windows(scene, split))
+                windows = source.windows(scene, split)
+                self.windows.extend(windows)
+                if ego_targets:
+                    self.windows.extend(ego_windows(scene, windows))
             except DataError as err:
                 self.skipped.append(str(err))
         if self.skipped:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
@@ -84,6 +84,28 @@ def select_windows(
     agent_idx, time_idx = np.nonzero(keep)
     order = np.lexsort((rows[agent_idx], times[time_idx]))
     return [Window(scene.name, int(times[time_idx[i]]), int(rows[agent_idx[i]])) for i in order]
+
+
+def ego_windows(scene: Scene, windows: Sequence[Window]) -> list[Window]:
+    """The ego as a target at every "now" of ``windows`` where it has a full 6 s future (Table XIII).
+
+    Frames whose windows already include the ego get no second ego window.
+
+    Args:
+        scene: The scene.
+        windows: A source's windows of this scene.
+
+    Returns:
+        The extra ego windows, sorted by time.
+    """
+    ego = scene.ego_index
+    valid = np.asarray(scene.valid, dtype=bool)[ego]
+    have = {w.time_index for w in windows if w.target_index == ego}
+    out = []
+    for t in sorted({w.time_index for w in windows} - have):
+        if t + FUTURE_STEPS < scene.num_steps and valid[t] and valid[t + 1 : t + 1 + FUTURE_STEPS].all():
+            out.append(Window(scene.name, t, ego))
+    return out
 
 
 def track_path_length(scene: Scene, rows: np.ndarray, *, join_gaps: bool = False) -> np.ndarray:

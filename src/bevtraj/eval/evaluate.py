@@ -9,7 +9,9 @@ of slot 0). Protocols:
   when a scored window's future is not a real measurement at those steps.
 
 Per-tag slices (``Sample.tags``) and an ``ego`` slice (windows whose target is the ego) are added
-when present.
+when present; with an ego slice, ``others`` holds the other agents' windows (Table XIII's two rows).
+``ego_targets`` adds the ego as a target at every frame of the source's windows (the source's own
+selection usually leaves it out).
 """
 
 from __future__ import annotations
@@ -57,6 +59,7 @@ def evaluate(
     max_agents: int = MAX_AGENTS,
     num_workers: int = 0,
     device: str | torch.device = "cpu",
+    ego_targets: bool = False,
 ) -> dict[str, Any]:
     """Score ``predictor`` on every window of ``source``'s ``split``.
 
@@ -71,6 +74,7 @@ def evaluate(
         max_agents: Agent slots per sample.
         num_workers: DataLoader workers.
         device: Where the batches go before ``predict``.
+        ego_targets: Also predict the ego at every frame (see the module docstring).
 
     Returns:
         ``{"num_windows", "num_scored", "protocols": {name: {metric: value}}, "slices":
@@ -88,7 +92,9 @@ def evaluate(
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
     sensors = bool(getattr(predictor, "uses_sensors", True))
-    dataset = WindowDataset(source, split, max_agents=max_agents, sensors=sensors, progress=progress)
+    dataset = WindowDataset(
+        source, split, max_agents=max_agents, sensors=sensors, progress=progress, ego_targets=ego_targets
+    )
     if len(dataset) == 0:
         raise DataError(f"{source.name}/{split}: no prediction windows to evaluate")
     loader = DataLoader(
@@ -116,6 +122,8 @@ def evaluate(
         slices[tag] = np.array([tag in t for t in tags], dtype=bool)
     if scored["is_ego"].any():
         slices["ego"] = scored["is_ego"]
+        if not scored["is_ego"].all():
+            slices["others"] = ~scored["is_ego"]
     return {
         "num_windows": len(dataset),
         "num_scored": int(full.sum()),

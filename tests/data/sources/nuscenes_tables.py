@@ -22,6 +22,8 @@ VERSION = "v1.0-mini"
 SCENE = "scene-0061"
 CAMS = ("CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_FRONT_LEFT", "CAM_BACK", "CAM_BACK_LEFT", "CAM_BACK_RIGHT")
 PREDICTION_JSON = "maps/prediction/prediction_scenes.json"
+DESCRIPTION = "Parked truck, construction, intersection, turn left, following a van"
+"""A scene description in nuScenes' scene.json style (its one tag: construction)."""
 SWEEP_LAG_US = 50_000
 SWEEP_SHIFT = np.array([-0.6, 0.1, 0.0])  # sweep ego pose in the keyframe ego frame
 SWEEP_YAW = -0.02
@@ -287,7 +289,7 @@ def build(real: Path, root: Path, prediction: bool = True) -> dict[str, Any]:
                 "first_sample_token": "sample-0",
                 "last_sample_token": f"sample-{n_kf - 1}",
                 "name": SCENE,
-                "description": "",
+                "description": DESCRIPTION,
             }
         ],
         "sample": samples,

@@ -271,3 +271,25 @@ def test_nan_pose_and_truncated_lidar(built: tuple[Path, Any], tmp_path: Path) -
     scene = NuScenesSource(trunc, sweeps=0).load_scene(tables.SCENE)
     with pytest.raises(DataError, match="not a whole number of 5-float points"):
         _ = scene.sensors[0]
+
+
+def test_tags_from_the_description_and_the_ego_as_a_target(source: NuScenesSource, scene: Scene) -> None:
+    from bevtraj.baselines import ConstantVelocity
+    from bevtraj.data.dataset import WindowDataset
+    from bevtraj.eval.evaluate import evaluate
+
+    assert scene.tags == {"construction"}
+    assert source.all_agents and source.bev_extent_m is not None and source.bev_extent_m >= 50.0
+    plain = WindowDataset(source, "mini_train", sensors=False)
+    with_ego = WindowDataset(source, "mini_train", sensors=False, ego_targets=True)
+    extra = with_ego.windows[len(plain.windows) :]
+    assert with_ego.windows[: len(plain.windows)] == plain.windows
+    frames = {w.time_index for w in plain.windows if w.time_index + 60 < scene.num_steps}
+    assert extra and {w.target_index for w in extra} == {scene.ego_index}
+    assert {w.time_index for w in extra} == frames  # the ego is valid at every step
+    result = evaluate(ConstantVelocity(), source, "mini_train", progress=False, ego_targets=True)
+    slices = result["slices"]
+    assert slices["ego"]["num_scored"] == len(extra)
+    assert slices["others"]["num_scored"] + len(extra) == result["num_scored"]
+    assert slices["construction"]["num_scored"] == result["num_scored"]
+    assert set(slices["ego"]["protocols"]) == {"paper", "nuscenes", "av2"}

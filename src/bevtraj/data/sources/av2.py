@@ -45,7 +45,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from bevtraj.conventions import CURRENT_INDEX, FUTURE_STEPS, AgentType
+from bevtraj.conventions import BEV_RANGE_M, CURRENT_INDEX, FUTURE_STEPS, AgentType
 from bevtraj.data.schema import CameraFrame, DataError, NDArray, Scene, SensorFrame, Window
 from bevtraj.data.sources.av2_io import (
     POSE_COLUMNS,
@@ -148,6 +148,8 @@ class AV2SensorSource(Source):
 
     name: ClassVar[str] = "av2"
     splits: ClassVar[tuple[str, ...]] = ("train", "val", "test", "all")
+    all_agents: ClassVar[bool] = True
+    bev_extent_m: float | None = BEV_RANGE_M
 
     def __init__(
         self,

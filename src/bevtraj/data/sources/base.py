@@ -15,10 +15,21 @@ class Source(ABC):
     """A dataset adapter: lists scenes of a split, loads them, and selects prediction windows.
 
     Subclasses set ``name`` and ``splits`` and register themselves with :func:`register_source`.
+
+    Two capabilities decide which scene-level protocols (:mod:`bevtraj.eval.scene_eval`) a source
+    can serve; both default to "no", so a new source must claim them:
+
+    * ``all_agents``: its scenes hold every agent observed around the ego (not only the targets),
+      which the multi-agent (``scene``) and occupancy protocols need;
+    * ``bev_extent_m``: half side (metres) of the square around the ego that its sensors and
+      annotations cover (the BEV), or None for a trajectory-only source; the ``occupancy``
+      protocol needs it to be at least its grid's half extent.
     """
 
     name: ClassVar[str]
     splits: ClassVar[tuple[str, ...]]
+    all_agents: ClassVar[bool] = False
+    bev_extent_m: float | None = None
 
     def check_split(self, split: str) -> None:
         """Raise a clear error for an unknown split name."""

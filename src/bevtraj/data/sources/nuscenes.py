@@ -19,6 +19,9 @@ the six cameras with intrinsics (scaled with the image by ``image_scale``) and c
 extrinsics (camera -> ego at the camera's time -> global -> ego at the LIDAR_TOP keyframe), and the
 LIDAR_TOP keyframe plus up to ``sweeps`` previous sweeps, each moved into the keyframe's ego frame
 through its own ego pose, as float32 (P, 5) x, y, z, intensity, time lag (s).
+
+Tags: from the scene description (:func:`bevtraj.data.tags.description_tags`), as the paper slices
+the validation set (rain, night, construction, heavy_traffic).
 """
 
 from __future__ import annotations
@@ -31,11 +34,12 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from bevtraj.conventions import CAMERA_NAMES, KEYFRAME_STRIDE, AgentType
+from bevtraj.conventions import BEV_RANGE_M, CAMERA_NAMES, KEYFRAME_STRIDE, AgentType
 from bevtraj.data.resample import interpolate_keyframes
 from bevtraj.data.schema import CameraFrame, DataError, NDArray, Scene, SensorFrame, Window
 from bevtraj.data.sources.av2_io import quat_to_matrix
 from bevtraj.data.sources.base import Source, register_source
+from bevtraj.data.tags import description_tags
 
 log = logging.getLogger(__name__)
 
@@ -89,6 +93,8 @@ class NuScenesSource(Source):
 
     name: ClassVar[str] = "nuscenes"
     splits: ClassVar[tuple[str, ...]] = ("mini_train", "mini_val", "train", "train_val", "val")
+    all_agents: ClassVar[bool] = True
+    bev_extent_m: float | None = BEV_RANGE_M
 
     def __init__(
         self,
@@ -214,6 +220,7 @@ class NuScenesSource(Source):
             ego_index=a - 1,
             keyframe=dense.keyframe,
             sensors=_SensorFrames(self, keyframe_steps),
+            tags=description_tags(self._scenes[name].get("description", "")),
         )
 
     def windows(self, scene: Scene, split: str) -> list[Window]:

@@ -12,7 +12,8 @@ the first keyframe: steps 0, 5, 10, ... are real (every track starts and ends on
 ``Scene.keyframe`` marks those (the ego track is not interpolated: its poses are real at every step).
 The ego is the ``sdc_id`` track. This converter's ego box has length
 and width swapped (1.73 x 4.08 m); it is swapped back. Velocities are not read: windows recompute
-them by backward differences.
+them by backward differences. Tags come from the metadata where it has them
+(:func:`bevtraj.data.tags.metadata_tags`). Trajectory-only: no BEV extent (no occupancy protocol).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from bevtraj.conventions import DT, KEYFRAME_STRIDE, AgentType
 from bevtraj.data.safe_pickle import load_pickle
 from bevtraj.data.schema import DataError, NDArray, Scene, Window
 from bevtraj.data.sources.base import Source, register_source
+from bevtraj.data.tags import metadata_tags
 from bevtraj.data.targets import select_windows
 
 NUSCENES_MINI_VAL: tuple[str, ...] = ("scene-0103", "scene-0916")
@@ -68,6 +70,7 @@ class ScenarioNetSource(Source):
 
     name = "scenarionet"
     splits = ("all", "mini_train", "mini_val", "train", "val")
+    all_agents = True
 
     def __init__(
         self,
@@ -191,6 +194,7 @@ def parse_scenario(data: Any, path: Path, name: str | None = None) -> Scene:
         valid=np.stack([r[3] for r in rows]),
         ego_index=ego,
         keyframe=keyframe,
+        tags=metadata_tags(meta),
     )
 
 

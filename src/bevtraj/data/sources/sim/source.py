@@ -57,6 +57,7 @@ class SimSource(Source):
 
     name = "sim"
     splits = ("train", "val", "test")
+    all_agents = True
 
     def __init__(
         self,
@@ -74,6 +75,7 @@ class SimSource(Source):
         elif isinstance(config, Mapping):
             config = WorldConfig.from_dict(dict(config))
         self.config: WorldConfig = config
+        self.bev_extent_m = config.bev_range_m
         counts = dict(DEFAULT_SCENES)
         for split, n in (num_scenes or {}).items():
             if split not in self.splits:
