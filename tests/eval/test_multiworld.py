@@ -13,6 +13,8 @@ from bevtraj.eval.multiworld import (
     agent_order,
     assemble_worlds,
     assign_modes,
+    independent_worlds,
+    repeat_modes,
 )
 from bevtraj.eval.scene_metrics import node_collisions
 
@@ -244,3 +246,38 @@ def test_bad_inputs(trajs: np.ndarray, probs: np.ndarray, ego: np.ndarray | None
 def test_assign_modes_rejects_more_worlds_than_modes() -> None:
     with pytest.raises(ValueError, match="S <= K"):
         assign_modes(np.zeros((4, 3)))
+
+
+def test_independent_worlds_take_the_ranked_modes() -> None:
+    rng = np.random.default_rng(3)
+    trajs = rng.normal(size=(4, 7, 5, 2))
+    probs = rng.random((4, 7))
+    worlds = independent_worlds(trajs, probs, num_worlds=6)
+    for a in range(4):
+        ranked = sorted(range(7), key=lambda k: -probs[a, k])  # distinct random values: no ties
+        assert list(worlds.modes[a]) == ranked[:6]
+        for s in range(6):
+            np.testing.assert_array_equal(worlds.trajs[a, s], trajs[a, ranked[s]])
+    expected = np.array(
+        [np.prod([probs[a, worlds.modes[a, s]] / probs[a].sum() for a in range(4)]) for s in range(6)]
+    )
+    np.testing.assert_allclose(worlds.probs, expected / expected.sum())
+    with pytest.raises(ValueError, match="fewer than the 6 worlds"):
+        independent_worlds(trajs[:, :5], probs[:, :5])
+
+
+def test_repeat_modes_fills_the_worlds() -> None:
+    trajs = np.arange(2 * 2 * 3 * 2, dtype=float).reshape(2, 2, 3, 2)
+    probs = np.array([[0.75, 0.25], [0.5, 0.5]])
+    t, p = repeat_modes(trajs, probs, 5)
+    assert t.shape == (2, 5, 3, 2)
+    np.testing.assert_array_equal(t[:, [0, 2, 4]], trajs[:, [0, 0, 0]])
+    np.testing.assert_array_equal(t[:, [1, 3]], trajs[:, [1, 1]])
+    np.testing.assert_allclose(p[0], [0.25, 0.125, 0.25, 0.125, 0.25])
+    np.testing.assert_allclose(p.sum(axis=1), 1.0)
+    same_t, same_p = repeat_modes(trajs, probs, 2)
+    assert same_t is trajs and same_p is probs
+    # A single-mode predictor: every world is that mode, so the matched worlds all agree.
+    one_t, one_p = repeat_modes(trajs[:, :1], np.ones((2, 1)), 6)
+    worlds = assemble_worlds(one_t, one_p)
+    assert (worlds.trajs == trajs[:, :1]).all()

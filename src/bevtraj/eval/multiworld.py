@@ -29,6 +29,11 @@ are processed in ``order``: ``"max_prob"`` (most confident agent first, its rank
 worlds; ties by index), ``"ego_distance"`` (agents whose most probable mode comes closest to the
 ego future first; needs the ego future) or ``"index"``. World probabilities are the product of the
 chosen modes' probabilities, renormalised over the S worlds.
+
+Two helpers serve the scene-level protocol (:mod:`bevtraj.eval.scene_eval`): :func:`independent_worlds`
+is the naive assembly the paper compares against ("before matching": world s holds every agent's
+s-th most probable mode), and :func:`repeat_modes` lets a predictor with fewer than S modes fill S
+worlds (its modes repeated cyclically, each copy with an equal share of the mode's probability).
 """
 
 from __future__ import annotations
@@ -173,6 +178,48 @@ def assemble_worlds(
         probs=world_p / world_p.sum(),
         order=np.asarray(order, dtype=np.int64),
     )
+
+
+def independent_worlds(trajs: np.ndarray, probs: np.ndarray, num_worlds: int = 6) -> JointWorlds:
+    """The naive joint worlds: world s holds every agent's s-th most probable mode (no matching).
+
+    Args:
+        trajs: (A, K, T, 2) every agent's modes in one common frame, K >= S.
+        probs: (A, K) non-negative mode probabilities (renormalised per agent).
+        num_worlds: S.
+
+    Returns:
+        :class:`JointWorlds` (``order`` is the agent index order).
+
+    Raises:
+        ValueError: as :func:`assemble_worlds`.
+    """
+    t, p, _ = _validated(trajs, probs, None, num_worlds)
+    modes = rank_modes(p, "argoverse")[:, :num_worlds].astype(np.int64)  # (A, S)
+    world_trajs = np.take_along_axis(t, modes[:, :, None, None], axis=1)
+    log_p = np.log(np.maximum(np.take_along_axis(p, modes, axis=1), 1e-300)).sum(axis=0)
+    world_p = np.exp(log_p - log_p.max())
+    return JointWorlds(world_trajs, modes, world_p / world_p.sum(), np.arange(t.shape[0], dtype=np.int64))
+
+
+def repeat_modes(trajs: np.ndarray, probs: np.ndarray, num_worlds: int) -> tuple[np.ndarray, np.ndarray]:
+    """At least S modes per agent: fewer are repeated cyclically, sharing each mode's probability.
+
+    Args:
+        trajs: (A, K, T, 2) modes.
+        probs: (A, K) probabilities.
+        num_worlds: S.
+
+    Returns:
+        ``(trajs, probs)`` unchanged when K >= S, else (A, S, T, 2) and (A, S) where copy j is mode
+        ``j % K`` with probability ``p_k / (number of copies of k)``.
+    """
+    k = trajs.shape[1]
+    if k >= num_worlds:
+        return trajs, probs
+    idx = np.arange(num_worlds) % k
+    copies = np.bincount(idx, minlength=k)
+    return trajs[:, idx], probs[:, idx] / copies[idx]
 
 
 def assign_modes(cost: np.ndarray) -> np.ndarray:

@@ -135,10 +135,13 @@ class GlobalAttention(nn.Module):
             cell_pe = sine_embedding(cell_xy, hd, self.pe_temperature, self.grid.range_m)  # (H*W, hd)
             q_h = torch.cat((q_h, q_pos), dim=-1)
             k_h = torch.cat((k_h, cell_pe.to(k_h.dtype).expand(b, nh, -1, -1)), dim=-1)
+            # Values padded to the query width: equal widths take PyTorch's fused (flash) kernel,
+            # about 4x faster on CPU than the generic path for unequal ones; the pad adds zeros only.
+            v_h = F.pad(v_h, (0, hd))
         p = self.dropout if self.training else 0.0
         chunk = max(1, MAX_LOGITS_PER_CHUNK // max(1, b * nh * h * w))
         parts = [
-            F.scaled_dot_product_attention(q_h[:, :, i : i + chunk], k_h, v_h, dropout_p=p)
+            F.scaled_dot_product_attention(q_h[:, :, i : i + chunk], k_h, v_h, dropout_p=p)[..., :hd]
             for i in range(0, nq, chunk)
         ]
         attended = torch.cat(parts, dim=2).transpose(1, 2).reshape(b, nq, self.d_model)
