@@ -127,3 +127,34 @@ def test_moving_filter_reaches_the_source(scenarionet_root: Path, capsys: pytest
     moving = capsys.readouterr().out
     count = lambda text: int(text.split("|")[2].split()[0])  # noqa: E731 - "N scored of M windows"
     assert 0 < count(moving) < count(everything)
+
+
+def test_evaluate_scene_and_occupancy_on_the_embedded_world(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "scene.json"
+    world = ["--source-option", "num_scenes.val=1", "--source-option", "config=tiny"]
+    args = ["evaluate", "--source", "sim", "--root", str(tmp_path / "w"), "--split", "val", "--model", "cv"]
+    protocols = ["--protocol", "paper", "--protocol", "scene", "--protocol", "occupancy", "--ego"]
+    noise = ["--tracking-option", "miss_prob=0.3"]
+    assert main([*args, *world, "--source-option", "workers=1", *protocols, *noise, "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    data = json.loads(out.read_text())
+    scene, occ = data["protocols"]["scene"], data["protocols"]["occupancy"]
+    assert set(data["protocols"]) == {"paper", "scene", "occupancy"} and data["num_frames"] >= 1
+    for worlds in ("matched", "independent"):
+        assert set(scene[worlds]) >= {"avgMinADE6", "avgMinFDE6", "ActorMR", "ActorCR", "NodeCR"}
+        assert f"scene/{worlds}" in printed
+    assert {"gt_hist", "perceived"} <= set(occ) and 0 <= occ["gt_hist"]["IoU"] <= 1
+    assert "sim tracking-error model" in occ["perception"] and "miss_prob=0.3" in occ["perception"]
+    assert {"ego", "others"} <= set(data["slices"]) and "occupancy/perceived" in printed
+
+
+def test_scene_protocols_refused_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "sd_x.pkl").write_bytes(b"never read: refused before any scene is loaded")
+    args = ["evaluate", "--source", "scenarionet", "--root", str(tmp_path), "--split", "all", "--model", "cv"]
+    assert main([*args, "--protocol", "occupancy"]) == 2
+    err = capsys.readouterr().err
+    assert "cannot serve --protocol occupancy: it has no BEV extent" in err and err.count("\n") == 1
+    assert main([*args, "--protocol", "scene", "--tracking-option", "miss_prob=2"]) == 2
+    assert "bad --tracking-option" in capsys.readouterr().err

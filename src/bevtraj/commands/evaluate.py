@@ -1,8 +1,14 @@
-"""``bevtraj evaluate``: score a predictor on a source's split (paper, nuScenes, Argoverse 2 metrics).
+"""``bevtraj evaluate``: score a predictor on a source's split (paper, nuScenes, Argoverse 2 metrics,
+and the scene-level protocols: joint worlds and occupancy).
 
 Predictors are built by name from :data:`PREDICTORS` (a factory per ``--model`` value that gets the
 parsed arguments); a trained-model predictor registers itself there with
 :func:`register_predictor` and may read its own options (e.g. a checkpoint path) from them.
+
+``--protocol`` (repeatable): ``paper``, ``nuscenes``, ``av2`` (per target window; ``all`` = these
+three, the default), ``scene`` (every agent of each frame, S = 6 joint worlds before / after the
+paper's matching) and ``occupancy`` (future occupancy IoU with ground-truth and perceived histories);
+see :mod:`bevtraj.eval.scene_eval`. A protocol the source cannot serve is refused before any work.
 """
 
 from __future__ import annotations
@@ -34,7 +40,7 @@ PREDICTORS: dict[str, PredictorFactory] = {
 }
 """``--model`` name -> factory(parsed args) -> predictor."""
 
-PROTOCOL_CHOICES = ("paper", "nuscenes", "av2", "all")
+PROTOCOL_CHOICES = ("paper", "nuscenes", "av2", "all", "scene", "occupancy")
 
 
 def register_predictor(name: str, factory: PredictorFactory) -> None:
@@ -66,7 +72,30 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="an option of the source adapter, e.g. min_moving_distance=6 (repeatable)",
     )
-    parser.add_argument("--protocol", default="all", choices=PROTOCOL_CHOICES, help="metric protocol")
+    parser.add_argument(
+        "--protocol",
+        action="append",
+        choices=PROTOCOL_CHOICES,
+        default=None,
+        help="metric protocol, repeatable (default all = paper, nuscenes, av2; also scene, occupancy)",
+    )
+    parser.add_argument(
+        "--ego", action="store_true", help="also predict the ego at every frame (rows 'ego' and 'others')"
+    )
+    parser.add_argument(
+        "--tracks",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="a tracker's output (CSV, docs: bevtraj.data.tracker_output) for the perceived occupancy row",
+    )
+    parser.add_argument(
+        "--tracking-option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a parameter of the sim's tracking-error model, e.g. miss_prob=0.2 (repeatable)",
+    )
     parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the results here")
     parser.add_argument("--batch-size", type=int, default=64, metavar="N", help="windows per batch")
     parser.add_argument("--num-workers", type=int, default=0, metavar="N", help="data loader workers")
@@ -78,6 +107,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from bevtraj.data.schema import DataError
     from bevtraj.eval.evaluate import PROTOCOLS, evaluate
+    from bevtraj.eval.scene_eval import (
+        SCENE_PROTOCOLS,
+        SceneEvalConfig,
+        check_scene_protocols,
+        evaluate_scenes,
+    )
 
     source_options: dict[str, Any] = {}
     if args.checkpoint is not None:
@@ -92,7 +127,10 @@ def run(args: argparse.Namespace) -> int:
         raise DataError(f"unknown --model {args.model!r}; known models: {', '.join(sorted(PREDICTORS))}")
     if args.batch_size < 1:
         raise DataError(f"--batch-size must be >= 1, got {args.batch_size}")
-    protocols = PROTOCOLS if args.protocol == "all" else (args.protocol,)
+    chosen = args.protocol or ["all"]
+    window = [p for p in PROTOCOLS if p in chosen or "all" in chosen]
+    scene = [p for p in SCENE_PROTOCOLS if p in chosen]
+    tracking = tracking_model(args.tracking_option)
     try:
         source = make_source(args.source, args.root, **source_options)
     except TypeError as err:
@@ -100,16 +138,34 @@ def run(args: argparse.Namespace) -> int:
             raise DataError(f"source {args.source!r} needs --root DIR ({err})") from None
         raise DataError(f"source {args.source!r}: bad --source-option ({err})") from None
     source.check_split(args.split)
+    check_scene_protocols(source, scene, SceneEvalConfig())
     predictor = PREDICTORS[args.model](args)
-    results = evaluate(
-        predictor,
-        source,
-        args.split,
-        protocols=protocols,
-        batch_size=args.batch_size,
-        progress=not args.no_progress,
-        num_workers=args.num_workers,
-    )
+    results: dict[str, Any] = {"protocols": {}, "slices": {}}
+    if window:
+        results = evaluate(
+            predictor,
+            source,
+            args.split,
+            protocols=window,
+            batch_size=args.batch_size,
+            progress=not args.no_progress,
+            num_workers=args.num_workers,
+            ego_targets=args.ego,
+        )
+    if scene:
+        merge_results(
+            results,
+            evaluate_scenes(
+                predictor,
+                source,
+                args.split,
+                scene,
+                tracks=args.tracks,
+                tracking=tracking,
+                batch_size=args.batch_size,
+                progress=not args.no_progress,
+            ),
+        )
     results = {
         "source": args.source,
         "root": None if args.root is None else str(args.root),
@@ -125,26 +181,68 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def tracking_model(items: list[str]) -> Any:
+    """``--tracking-option KEY=VALUE`` items -> a TrackingErrorModel (None without items)."""
+    from bevtraj.data.schema import DataError
+    from bevtraj.data.sources.sim.tracking import TrackingErrorModel
+
+    if not items:
+        return None
+    options = parse_source_options(items)
+    try:
+        return TrackingErrorModel(**options)
+    except (TypeError, ValueError) as err:
+        raise DataError(f"bad --tracking-option: {err}") from None
+
+
+def merge_results(results: dict[str, Any], scene: dict[str, Any]) -> dict[str, Any]:
+    """Put the scene-level results (:func:`bevtraj.eval.scene_eval.evaluate_scenes`) beside the rest."""
+    results["num_frames"] = scene["num_frames"]
+    results.setdefault("protocols", {}).update(scene["protocols"])
+    slices = results.setdefault("slices", {})
+    for tag, part in scene["slices"].items():
+        entry = slices.setdefault(tag, {"protocols": {}})
+        entry["num_frames"] = part["num_frames"]
+        entry["protocols"].update(part["protocols"])
+    return results
+
+
 def format_results(results: dict[str, Any]) -> str:
-    """A readable table: one header + value row per protocol, then the slices."""
-    lines = [
-        f"model {results.get('model', '?')} | {results.get('source', '?')} {results.get('split', '?')} | "
-        f"{results['num_scored']} scored of {results['num_windows']} windows"
-    ]
+    """A readable table: one header + value row per protocol (and per world assembly / history
+    source of the scene-level protocols), then the slices."""
+    head = f"model {results.get('model', '?')} | {results.get('source', '?')} {results.get('split', '?')} | "
+    counts = []
+    if "num_scored" in results:
+        counts.append(f"{results['num_scored']} scored of {results['num_windows']} windows")
+    if "num_frames" in results:
+        counts.append(f"{results['num_frames']} scene frames")
+    lines = [head + ", ".join(counts)]
     lines += _table(results["protocols"])
     for name, part in results.get("slices", {}).items():
-        lines += ["", f"slice {name}: {part['num_scored']} scored"]
+        sizes = [f"{part[k]} {k[4:].replace('_', ' ')}" for k in ("num_scored", "num_frames") if k in part]
+        lines += ["", f"slice {name}: {', '.join(sizes)}"]
         lines += _table(part["protocols"])
     return "\n".join(lines)
 
 
-def _table(protocols: dict[str, dict[str, float]]) -> list[str]:
+def _table(protocols: dict[str, dict[str, Any]]) -> list[str]:
     lines = []
     for protocol, metrics in protocols.items():
-        widths = [max(9, len(k) + 2) for k in metrics]
-        head = f"{'protocol':<10}" + "".join(f"{k:>{w}}" for k, w in zip(metrics, widths, strict=True))
-        row = f"{protocol:<10}" + "".join(
-            f"{v:>{w}.4f}" for v, w in zip(metrics.values(), widths, strict=True)
-        )
-        lines += ["", head, row]
+        notes = [f"{k} {v}" for k, v in metrics.items() if not isinstance(v, dict | float)]
+        rows = {f"{protocol}/{k}": v for k, v in metrics.items() if isinstance(v, dict)}
+        flat = {k: v for k, v in metrics.items() if isinstance(v, float)}
+        if flat:
+            rows = {protocol: flat, **rows}
+        if notes:
+            lines += ["", f"{protocol}: " + ", ".join(notes)]
+        for label, values in rows.items():
+            widths = [max(9, len(k) + 2) for k in values]
+            name_w = max(10, len(label) + 2)
+            head = f"{'protocol':<{name_w}}" + "".join(
+                f"{k:>{w}}" for k, w in zip(values, widths, strict=True)
+            )
+            row = f"{label:<{name_w}}" + "".join(
+                f"{v:>{w}.4f}" for v, w in zip(values.values(), widths, strict=True)
+            )
+            lines += ["", head, row]
     return lines

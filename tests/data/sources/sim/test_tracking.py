@@ -66,8 +66,18 @@ def test_noise_misses_and_late_starts_match_their_parameters() -> None:
         errors.append(out.positions[r] - truth.positions[i])
         heading_errors.append(out.headings[r] - truth.headings[i])
     err = np.concatenate(errors).reshape(-1)
-    assert abs(err.std() / 0.5 - 1) < 0.05 and abs(err.mean()) < 0.03  # 4,000 samples
+    assert abs(err.std() / 0.5 - 1) < 0.05 and abs(err.mean()) < 0.03  # independent: 4,000 samples
     assert abs(np.concatenate(heading_errors).std() / 0.1 - 1) < 0.06
+
+    smooth = perceive(truth, model.with_updates(noise_correlation=0.9))
+    e = np.stack(
+        [
+            smooth.positions[rows_by_id(smooth)[f"trk:a{i}"], :, 0] - truth.positions[i, :, 0]
+            for i in range(10)
+        ]
+    )
+    lag1 = np.mean(e[:, 1:] * e[:, :-1]) / np.mean(e * e)
+    assert abs(e.std() / 0.5 - 1) < 0.15 and abs(lag1 - 0.9) < 0.03  # AR(1): std sigma, lag-1 rho
 
     missing = perceive(truth, TrackingErrorModel.perfect().with_updates(miss_prob=0.2))
     reported = np.array([missing.valid[rows_by_id(missing)[f"trk:{a}"]] for a in truth.agent_ids[:-1]])

@@ -14,8 +14,10 @@ every effect a stated, seeded parameter (:class:`TrackingErrorModel`; all zero =
    ``id_switch_radius_m`` swaps its two track identities with probability ``id_switch_prob``; a track
    then continues on the other agent (its history is the one agent's before the switch and the
    other's after), keeping its own box size and class as a tracker does.
-5. **Position / heading noise**: i.i.d. Gaussian, ``position_sigma_m`` per axis and
-   ``heading_sigma_rad``, on every reported step.
+5. **Position / heading noise**: Gaussian, ``position_sigma_m`` per axis and ``heading_sigma_rad``
+   (stationary std), correlated in time as a tracker's filtered state is: an AR(1) process with
+   lag-one correlation ``noise_correlation`` per track (0 = independent per step; then 10 Hz
+   differencing turns 0.2 m into about 3 m/s of velocity noise, far beyond a real tracker's).
 6. **False tracks**: ``false_tracks_per_step`` new spurious tracks per step on average (Poisson),
    each lasting a geometric number of steps with mean ``false_track_mean_steps``, placed uniformly in
    the field of view, heading uniform, moving straight at a uniform 0 .. ``false_track_max_speed``
@@ -47,8 +49,9 @@ class TrackingErrorModel:
     """Parameters of :func:`perceive` (see the module docstring for what each does).
 
     Attributes:
-        position_sigma_m: Std of the position noise per axis (m).
-        heading_sigma_rad: Std of the heading noise (rad).
+        position_sigma_m: Stationary std of the position noise per axis (m).
+        heading_sigma_rad: Stationary std of the heading noise (rad).
+        noise_correlation: Lag-one (0.1 s) correlation of the AR(1) noise, in [0, 1).
         miss_prob: Probability that a detection is missed at a step.
         max_start_delay_steps: Largest confirmation delay of a new track (10 Hz steps).
         id_switch_prob: Per step and close pair, probability that the two swap identities.
@@ -60,8 +63,9 @@ class TrackingErrorModel:
         seed: Seed (combined with the scene name).
     """
 
-    position_sigma_m: float = 0.3
-    heading_sigma_rad: float = 0.05
+    position_sigma_m: float = 0.2
+    heading_sigma_rad: float = 0.03
+    noise_correlation: float = 0.95
     miss_prob: float = 0.1
     max_start_delay_steps: int = 5
     id_switch_prob: float = 0.05
@@ -77,7 +81,7 @@ class TrackingErrorModel:
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
                 raise ValueError(f"TrackingErrorModel.{f.name}: must be a finite number, got {value!r}")
-        for name in ("miss_prob", "id_switch_prob"):
+        for name in ("miss_prob", "id_switch_prob", "noise_correlation"):
             if not 0.0 <= getattr(self, name) < 1.0:
                 raise ValueError(
                     f"TrackingErrorModel.{name}: must lie in [0, 1), got {getattr(self, name)!r}"
@@ -102,7 +106,7 @@ class TrackingErrorModel:
     @staticmethod
     def perfect(range_m: float = BEV_RANGE_M) -> TrackingErrorModel:
         """No error at all: every agent in the field of view is reported exactly from its first step."""
-        return TrackingErrorModel(0.0, 0.0, 0.0, 0, 0.0, 0.0, 0.0, 1.0, 0.0, range_m)
+        return TrackingErrorModel(0.0, 0.0, 0.0, 0.0, 0, 0.0, 0.0, 0.0, 1.0, 0.0, range_m)
 
     def with_updates(self, **changes: float) -> TrackingErrorModel:
         return replace(self, **changes)  # type: ignore[arg-type]
@@ -149,8 +153,8 @@ def perceive(scene: Scene, model: TrackingErrorModel) -> Scene:
     valid = detected[owner, steps]
     pos = np.asarray(scene.positions, dtype=np.float64)[owner, steps]
     heads = np.asarray(scene.headings, dtype=np.float64)[owner, steps]
-    pos = pos + rng.normal(0.0, 1.0, pos.shape) * model.position_sigma_m
-    heads = heads + rng.normal(0.0, 1.0, heads.shape) * model.heading_sigma_rad
+    pos = pos + ar1_noise(rng, pos.shape, model.position_sigma_m, model.noise_correlation)
+    heads = heads + ar1_noise(rng, heads.shape, model.heading_sigma_rad, model.noise_correlation)
     pos[ego], heads[ego], valid[ego] = scene.positions[ego], scene.headings[ego], scene.valid[ego]
     pos, heads = np.where(valid[..., None], pos, 0.0), np.where(valid, heads, 0.0)
 
@@ -171,6 +175,27 @@ def perceive(scene: Scene, model: TrackingErrorModel) -> Scene:
         valid=np.concatenate((valid[rows], fp_valid)),
         ego_index=int(np.flatnonzero(rows == ego)[0]),
     )
+
+
+def ar1_noise(rng: np.random.Generator, shape: tuple[int, ...], sigma: float, rho: float) -> NDArray:
+    """Zero-mean AR(1) noise along axis 1 (time): stationary std ``sigma``, lag-one correlation ``rho``.
+
+    Args:
+        rng: The random stream.
+        shape: (A, T, ...) output shape.
+        sigma: Stationary standard deviation.
+        rho: Lag-one correlation in [0, 1).
+
+    Returns:
+        ``e[:, 0] = sigma * z_0``, ``e[:, t] = rho * e[:, t-1] + sqrt(1 - rho^2) * sigma * z_t``.
+    """
+    z = rng.normal(0.0, 1.0, shape) * sigma
+    out = np.empty(shape)
+    out[:, 0] = z[:, 0]
+    innovation = math.sqrt(1.0 - rho**2)
+    for t in range(1, shape[1]):
+        out[:, t] = rho * out[:, t - 1] + innovation * z[:, t]
+    return out
 
 
 def _identity_switches(
