@@ -1,0 +1,179 @@
+"""Train the models the chosen tables need, evaluate them, write the tables (``bevtraj tables``).
+
+1. Generates the embedded world of the budget (``DIR/world``; reused when present).
+2. Trains every model a chosen table needs with :func:`bevtraj.train.trainer.fit` on the packaged
+   ``demo`` config plus the budget's and the model's overrides (``DIR/runs/<budget>-seed<seed>/<model>``);
+   a run whose ``last.ckpt`` already holds the budget is resumed, i.e. not trained again (after
+   changing extra overrides, use a fresh ``DIR``).
+3. Scores each model on the whole val split, once per evaluation it needs: per window (the
+   ``paper`` protocol, the ego added as a target, per-tag slices) and scene-level (``scene``: the
+   joint worlds; ``occupancy``: GT-hist and E2E with the tracking-error model seeded by ``seed``).
+4. Writes ``DIR/tables.md`` (every table with its command, budget and seed), ``DIR/table_<n>.md``
+   per table and ``DIR/results.json`` (the raw results).
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from bevtraj.tables.budgets import Budget
+from bevtraj.tables.specs import OCCUPANCY, SCENE, TABLES, VARIANTS, WINDOW, Results, render, required
+
+CONFIG = "demo"
+"""The packaged training config every model starts from (the demo's recipe)."""
+
+
+def table_files(key: str) -> str:
+    """``I/II`` -> ``table_I-II.md``."""
+    return f"table_{key.replace('/', '-')}.md"
+
+
+def generate_tables(
+    out: Path,
+    budget: Budget,
+    *,
+    tables: Sequence[str] | None = None,
+    seed: int = 0,
+    overrides: Sequence[str] = (),
+    command: str | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Produce the chosen tables (all by default) at ``budget`` under ``out``.
+
+    Args:
+        out: Output folder (world, runs, tables, results).
+        budget: How much every model trains.
+        tables: Table keys (see :data:`bevtraj.tables.specs.TABLES`); None = all.
+        seed: Seed of every training run and of the tracking-error model.
+        overrides: Extra ``key=value`` overrides of every trained model (stated in the tables).
+        command: The command line to state in each table (default: reconstructed).
+        progress: Show progress bars.
+
+    Returns:
+        ``{"tables": {key: markdown}, "results": ..., "steps": {model: steps}, "timings_s": ...}``.
+
+    Raises:
+        ValueError: An unknown table key.
+    """
+    from bevtraj.data.sources.base import make_source
+    from bevtraj.train.config import load_config
+
+    chosen = list(tables or TABLES)
+    unknown = [k for k in chosen if k not in TABLES]
+    if unknown:
+        raise ValueError(f"unknown table(s) {unknown}; choose from {', '.join(TABLES)}")
+    out = Path(out)
+    needs = required(chosen)
+    base = [
+        f"data.root={out / 'world'}",
+        f"train.out_dir={out / 'runs' / f'{budget.name}-seed{seed}'}",
+        f"train.progress_bar={str(progress).lower()}",
+        "train.resume=last",
+        *budget.overrides(seed),
+        *overrides,
+    ]
+    timings: dict[str, float] = {}
+    clock = time.monotonic()
+    reference = load_config(CONFIG, [*base, "train.name=bevtraj"])
+    data = reference.data
+    source = make_source(data.source, root=data.root, **dict(data.options))
+    for split in (data.train_split, data.val_split):
+        ensure = getattr(source, "ensure", None)
+        if ensure is not None:
+            ensure(split)
+    timings["world"] = round(time.monotonic() - clock, 1)
+
+    results = Results()
+    steps: dict[str, int] = {}
+    for key in sorted(needs, key=list(VARIANTS).index):
+        variant = VARIANTS[key]
+        start = time.monotonic()
+        predictor, num_modes, steps[key] = _predictor(variant.key, [*base, *variant.overrides], progress)
+        results.num_modes[key] = num_modes
+        what = needs[key]
+        if WINDOW in what:
+            results.window[key] = _window(predictor, source, data.val_split, progress)
+        if what & {SCENE, OCCUPANCY}:
+            results.scene[key] = _scene(predictor, source, data.val_split, what, seed, progress)
+        timings[key] = round(time.monotonic() - start, 1)
+        print(f"[tables] {variant.label}: done in {timings[key]:.0f} s", flush=True)
+
+    line = command or _command(out, budget, seed, overrides, tables)
+    provenance = f"`{line}` · {budget.describe()} · seed {seed}"
+    rendered = {key: render(TABLES[key], results, provenance) for key in chosen}
+    out.mkdir(parents=True, exist_ok=True)
+    for key, text in rendered.items():
+        (out / table_files(key)).write_text(text + "\n")
+    header = [
+        f"# BEVTraj's tables on the embedded world ({budget.name} budget)",
+        "",
+        f"{budget.describe()}; {budget.purpose}. Table VII (decoder runtime): benchmarks/decoder_runtime.py.",
+    ]
+    (out / "tables.md").write_text("\n\n".join(["\n".join(header), *rendered.values()]) + "\n")
+    payload = {
+        "budget": budget.name,
+        "seed": seed,
+        "command": line,
+        "steps": steps,
+        "timings_s": timings,
+        "num_modes": results.num_modes,
+        "window": results.window,
+        "scene": results.scene,
+    }
+    (out / "results.json").write_text(json.dumps(payload, indent=2) + "\n")
+    print(f"[tables] wrote {out / 'tables.md'}, {len(rendered)} table files and {out / 'results.json'}")
+    return {"tables": rendered, "results": results, "steps": steps, "timings_s": timings}
+
+
+def _predictor(key: str, overrides: list[str], progress: bool) -> tuple[Any, int, int]:
+    """(predictor, K, optimizer steps): an untrained baseline, or the model trained at the budget."""
+    from bevtraj.baselines import CTRV, ConstantVelocity
+    from bevtraj.train.checkpoint import CheckpointError
+    from bevtraj.train.config import load_config
+    from bevtraj.train.predictor import CheckpointPredictor
+    from bevtraj.train.trainer import fit
+
+    variant = VARIANTS[key]
+    if variant.baseline == "cv":
+        return ConstantVelocity(), 1, 0
+    if variant.baseline == "ctrv":
+        return CTRV(), 1, 0
+    cfg = load_config(CONFIG, [*overrides, f"train.name={key}"])
+    print(f"\n[tables] training {variant.label} ({cfg.train.max_steps} steps)", flush=True)
+    result = fit(cfg)
+    if result.last_checkpoint is None:
+        raise CheckpointError(f"training {variant.label} wrote no checkpoint under {result.run_dir}")
+    predictor = CheckpointPredictor(result.last_checkpoint)
+    return predictor, predictor.config.model.num_modes, predictor.global_step
+
+
+def _window(predictor: Any, source: Any, split: str, progress: bool) -> dict[str, Any]:
+    from bevtraj.eval.evaluate import evaluate
+
+    return evaluate(predictor, source, split, protocols=("paper",), progress=progress, ego_targets=True)
+
+
+def _scene(
+    predictor: Any, source: Any, split: str, what: set[str], seed: int, progress: bool
+) -> dict[str, Any]:
+    from bevtraj.data.sources.sim.tracking import TrackingErrorModel
+    from bevtraj.eval.scene_eval import evaluate_scenes
+
+    protocols = tuple(p for p in (SCENE, OCCUPANCY) if p in what)
+    return evaluate_scenes(
+        predictor, source, split, protocols, tracking=TrackingErrorModel(seed=seed), progress=progress
+    )
+
+
+def _command(
+    out: Path, budget: Budget, seed: int, overrides: Sequence[str], tables: Sequence[str] | None
+) -> str:
+    parts = ["bevtraj", "tables", "--out", str(out), "--budget", budget.name, "--seed", str(seed)]
+    if tables:
+        parts += ["--tables", ",".join(tables)]
+    return shlex.join([*parts, *overrides])
