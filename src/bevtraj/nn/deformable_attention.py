@@ -53,6 +53,20 @@ class DeformableOutput(NamedTuple):
     weights: torch.Tensor
 
 
+def head_dim(owner: str, d_model: int, num_heads: int, positional_keys: bool) -> int:
+    """``d_model // num_heads``, checked: divisible, and a multiple of 4 with positional keys (sine PE).
+
+    Raises:
+        ValueError: Naming ``owner`` and the sizes.
+    """
+    if d_model % num_heads != 0:
+        raise ValueError(f"{owner}: d_model {d_model} not divisible by num_heads {num_heads}")
+    size = d_model // num_heads
+    if positional_keys and size % 4 != 0:
+        raise ValueError(f"{owner}: positional keys need head_dim % 4 == 0, got {size}")
+    return size
+
+
 class DeformableAttention(nn.Module):
     """Deformable cross-attention from queries into a BEV value map.
 
@@ -82,19 +96,13 @@ class DeformableAttention(nn.Module):
         init_radius_m: float | None = None,
     ) -> None:
         super().__init__()
-        if d_model % num_heads != 0:
-            raise ValueError(f"DeformableAttention: d_model {d_model} not divisible by num_heads {num_heads}")
         self.d_model = d_model
         self.num_heads = num_heads
         self.num_points = num_points
-        self.head_dim = d_model // num_heads
+        self.head_dim = head_dim("DeformableAttention", d_model, num_heads, positional_keys)
         self.grid = grid
         self.positional_keys = positional_keys
         self.pe_temperature = pe_temperature
-        if positional_keys and self.head_dim % 4 != 0:
-            raise ValueError(
-                f"DeformableAttention: positional keys need head_dim % 4 == 0, got {self.head_dim}"
-            )
         # With positional keys the BEV also provides key content: one 1x1 conv gives both.
         self.num_parts = 2 if positional_keys else 1
         self.value_proj = nn.Conv2d(value_dim or d_model, self.num_parts * d_model, kernel_size=1)

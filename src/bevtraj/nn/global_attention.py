@@ -28,7 +28,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from bevtraj.geometry import BEVGrid
-from bevtraj.nn.deformable_attention import DeformableAttention, DeformableOutput
+from bevtraj.nn.deformable_attention import DeformableAttention, DeformableOutput, head_dim
 from bevtraj.nn.mlp import MLP
 from bevtraj.nn.positional import sine_embedding
 
@@ -67,13 +67,9 @@ class GlobalAttention(nn.Module):
         init_radius_m: float | None = None,
     ) -> None:
         super().__init__()
-        if d_model % num_heads != 0:
-            raise ValueError(f"GlobalAttention: d_model {d_model} not divisible by num_heads {num_heads}")
         self.d_model = d_model
         self.num_heads = num_heads
-        self.head_dim = d_model // num_heads
-        if positional_keys and self.head_dim % 4 != 0:
-            raise ValueError(f"GlobalAttention: positional keys need head_dim % 4 == 0, got {self.head_dim}")
+        self.head_dim = head_dim("GlobalAttention", d_model, num_heads, positional_keys)
         self.grid = grid
         self.positional_keys = positional_keys
         self.pe_temperature = pe_temperature

@@ -83,9 +83,7 @@ def generate_tables(
     data = reference.data
     source = make_source(data.source, root=data.root, **dict(data.options))
     for split in (data.train_split, data.val_split):
-        ensure = getattr(source, "ensure", None)
-        if ensure is not None:
-            ensure(split)
+        source.prepare(split)
     timings["world"] = round(time.monotonic() - clock, 1)
 
     results = Results()

@@ -38,6 +38,11 @@ class Source(ABC):
                 f"source {self.name!r} has no split {split!r}; known splits: {', '.join(self.splits)}"
             )
 
+    def prepare(self, split: str) -> None:
+        """Make ``split``'s scenes available before use (the embedded world generates its cache);
+        a no-op for recorded data."""
+        self.check_split(split)
+
     @abstractmethod
     def scene_names(self, split: str) -> list[str]:
         """Names of the scenes in ``split`` (sorted, deterministic)."""

@@ -122,6 +122,10 @@ class SimSource(Source):
             bar.close()
         self._ready.add(split)
 
+    def prepare(self, split: str) -> None:
+        """Generate the split's missing shards (:meth:`ensure`)."""
+        self.ensure(split)
+
     def load_scene(self, name: str) -> Scene:
         m = _NAME.match(name)
         if m is None:
