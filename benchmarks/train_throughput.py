@@ -6,8 +6,9 @@ Two setups on the same embedded-world windows, measured side by side in one run:
   Pre-Encoder layer pairs, 32 agent slots), the sensor encoder trained end to end at batch 8, and
   every window decoding its sensor frame from the shard again (the loader of the first release);
 * ``now``: the tiny preset's measured recipe at the demo's batch 16, the pre-trained sensor encoder
-  kept fixed with its BEV cached per frame (``train.freeze_sensor``), and sensor frames decoded once
-  per scene.
+  kept fixed with its BEV cached per frame (``train.freeze_sensor``), sensor frames decoded once
+  per scene, and batches grouped by sensor frame (``data.group_by_frame``: each frame's BEV is
+  reduced and attended once per batch).
 
 Phases: data loading (index -> collated batch), sensor encoder, scene encoder, decoder, loss,
 backward, optimizer step; windows/s of the whole step and the ratio now / before. ``now`` is
@@ -35,6 +36,7 @@ from bevtraj.data.dataset import WindowDataset
 from bevtraj.data.sources.base import make_source
 from bevtraj.data.sources.sim import cache as sim_cache
 from bevtraj.train.config import ExperimentConfig, load_config
+from bevtraj.train.datamodule import FrameGroupedSampler, frame_groups
 from bevtraj.train.module import BEVTrajModule, build_model
 from bevtraj.train.pretrain import PretrainConfig, build_segmentation_model, save_checkpoint
 
@@ -46,6 +48,7 @@ BEFORE: tuple[str, ...] = (
     "model.encoder.pre_encoder_layers=2",
     "data.max_agents=32",
     "data.batch_size=8",
+    "data.group_by_frame=false",
 )
 
 
@@ -60,8 +63,13 @@ class _Timer:
         return out
 
 
-def _batches(ds: WindowDataset, batch_size: int, seed: int) -> Iterator[Any]:
-    order = np.random.default_rng(seed).permutation(len(ds))
+def _batches(ds: WindowDataset, batch_size: int, seed: int, grouped: bool) -> Iterator[Any]:
+    if grouped:  # the demo's order: all targets of a sensor frame one after another
+        groups = frame_groups(ds)
+        assert groups is not None
+        order = list(FrameGroupedSampler(ds, groups, seed=seed))
+    else:
+        order = np.random.default_rng(seed).permutation(len(ds)).tolist()
     for i in range(0, len(order) - batch_size + 1, batch_size):
         yield [int(j) for j in order[i : i + batch_size]]
 
@@ -92,7 +100,8 @@ def measure(cfg: ExperimentConfig, frozen: bool, decode_every_time: bool, steps:
     timer = _Timer()
     done = 0
     try:
-        for n, indices in enumerate(_batches(ds, cfg.data.batch_size, cfg.train.seed)):
+        batches = _batches(ds, cfg.data.batch_size, cfg.train.seed, cfg.data.group_by_frame)
+        for n, indices in enumerate(batches):
             if n == 2:
                 timer = _Timer()  # the first steps warm allocators and the frozen-BEV cache misses
             if n >= steps + 2:

@@ -13,6 +13,7 @@ from bevtraj.conventions import MAX_AGENTS
 from bevtraj.data.inputs import INPUTS, describe, inputs_at, keep_sensor_inputs
 from bevtraj.data.schema import DataError, Sample, Scene, Window
 from bevtraj.data.sources.base import Source
+from bevtraj.data.targets import ego_windows
 from bevtraj.data.windows import make_sample
 from bevtraj.progress import progress as progress_bar
 
@@ -36,6 +37,8 @@ class WindowDataset(Dataset[Sample]):
         progress: Show a progress bar while the index is built.
         require: Inputs the model reads at "now" (``lidar``, ``cameras``, ``bev_labels``); samples
             then carry only the sensor inputs named here.
+        ego_targets: Also predict the ego at every frame of the source's windows where it has a
+            full future (:func:`bevtraj.data.targets.ego_windows`).
 
     Raises:
         DataError: No scene of the split could be read, or no window offers the required inputs.
@@ -51,6 +54,7 @@ class WindowDataset(Dataset[Sample]):
         cache_size: int = 8,
         progress: bool = False,
         require: Collection[str] = (),
+        ego_targets: bool = False,
     ) -> None:
         if cache_size < 1:
             raise ValueError(f"cache_size must be >= 1, got {cache_size}")
@@ -74,6 +78,8 @@ class WindowDataset(Dataset[Sample]):
             try:
                 scene = self._load(name)
                 windows = source.windows(scene, split)
+                if ego_targets:
+                    windows = windows + ego_windows(scene, windows)
             except DataError as err:
                 self.skipped.append(str(err))
                 continue

@@ -79,14 +79,23 @@ class BDALayer(nn.Module):
         nn.init.zeros_(self.refine.last.bias)
 
     def forward(
-        self, query: torch.Tensor, pos: torch.Tensor, reference_m: torch.Tensor, value: torch.Tensor
+        self,
+        query: torch.Tensor,
+        pos: torch.Tensor,
+        reference_m: torch.Tensor,
+        value: torch.Tensor,
+        value_index: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """One layer: returns (query (B, Q, D), atanh-space offset (B, Q, 2), locations)."""
+        """One layer: returns (query (B, Q, D), atanh-space offset (B, Q, 2), locations).
+
+        ``value_index`` (B,): the map row of ``value`` each batch row reads (see
+        :class:`DeformableAttention`), or None.
+        """
         # Paper: the positional embedding is added to the queries before the self-attention (values
         # included; with zero-initialised queries, v = query alone would make layer 0 a constant).
         qp = query + pos
         query = self.norm1(query + self.drop(self.self_attn(qp, qp, qp, need_weights=False)[0]))
-        deform = self.cross_attn(query, reference_m, value, query_pos=pos)
+        deform = self.cross_attn(query, reference_m, value, query_pos=pos, value_index=value_index)
         query = self.norm2(query + self.drop(deform.output))
         query = self.norm3(query + self.drop(self.ffn(query)))
         return query, self.refine(query), deform.locations
@@ -126,6 +135,7 @@ class BEVDeformableAggregation(nn.Module):
         value: torch.Tensor,
         reference_init: torch.Tensor | None = None,
         query_init: torch.Tensor | None = None,
+        value_index: torch.Tensor | None = None,
     ) -> BDAOutput:
         """Aggregate ``value`` into tokens.
 
@@ -134,11 +144,13 @@ class BEVDeformableAggregation(nn.Module):
             reference_init: (B, Nq, 2) ego-frame metres to start from (clamped inside ±R), or None
                 for the learnable ones.
             query_init: (B, Nq, D) initial queries, or None for the learnable zero-initialised ones.
+            value_index: (B,) int64 row of ``value`` that each batch row reads (``value`` then holds
+                M maps, one per distinct sensor frame), or None (row b reads map b).
 
         Returns:
             :class:`BDAOutput`: tokens (B, Nq, D), positions_ego (B, Nq, 2), per-layer locations.
         """
-        b = value.shape[0]
+        b = value.shape[0] if value_index is None else value_index.shape[0]
         if reference_init is not None:
             norm = (reference_init / self.range_m).clamp(-_EDGE, _EDGE)
             raw = torch.atanh(norm)
@@ -163,7 +175,7 @@ class BEVDeformableAggregation(nn.Module):
             reference_m = torch.tanh(raw) * self.range_m
             pe = sine_embedding(reference_m, self.cfg.d_model, self.cfg.pe_temperature, self.range_m)
             pos = self.pos_mlp(pe)
-            query, delta, locs = layer(query, pos, reference_m, value)
+            query, delta, locs = layer(query, pos, reference_m, value, value_index)
             raw = (raw.detach() if self.cfg.detach_reference else raw) + delta
             locations.append(locs)
             references.append(reference_m)

@@ -117,8 +117,6 @@ class BEVTraj(nn.Module):
                 )
             else:
                 enc_bev = dec_bev = raw.contiguous(memory_format=torch.channels_last)
-            if frames is not None:
-                dec_bev = dec_bev.index_select(0, frames)  # the decoder reads it per window
         ctx = self.encoder(batch, enc_bev, frames)
         pose = batch.target_to_ego.to(dtype)
         out = self.decoder(
@@ -128,6 +126,7 @@ class BEVTraj(nn.Module):
             ctx.agent_features,
             ctx.agent_mask,
             dec_bev,
+            frames,  # the decoder's attentions read each window's frame map in place
         )
         sgcp = out.sgcp
         extras: dict[str, object] = {

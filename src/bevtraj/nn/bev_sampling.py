@@ -57,7 +57,12 @@ class BilinearTaps(NamedTuple):
 
 
 def bilinear_taps(
-    points_ego: torch.Tensor, grid: BEVGrid, height: int, width: int, batch_dim: int = 0
+    points_ego: torch.Tensor,
+    grid: BEVGrid,
+    height: int,
+    width: int,
+    batch_dim: int = 0,
+    map_index: torch.Tensor | None = None,
 ) -> BilinearTaps:
     """Bilinear neighbours and weights of ego-frame points, weighted exactly as ``grid_sample`` does.
 
@@ -70,6 +75,8 @@ def bilinear_taps(
         height: Rows H of the sampled map.
         width: Columns W of the sampled map.
         batch_dim: Axis of ``points_ego`` that indexes the map's batch.
+        map_index: (B,) int64 map row that each entry of the batch axis reads, or None (entry b
+            reads map b). Lets windows of one sensor frame read one shared map.
 
     Returns:
         :class:`BilinearTaps` with cell and weight (..., 4), neighbours ordered
@@ -99,7 +106,8 @@ def bilinear_taps(
     r0, r1 = row0.clamp(0, height - 1).long(), (row0 + 1).clamp(0, height - 1).long()
     shape = [1] * col.dim()
     shape[batch_dim] = -1
-    first = (torch.arange(points_ego.shape[batch_dim], device=col.device) * (height * width)).view(shape)
+    rows = torch.arange(points_ego.shape[batch_dim], device=col.device) if map_index is None else map_index
+    first = (rows.long() * (height * width)).view(shape)
     r0, r1 = r0 * width + first, r1 * width + first
     cell = torch.stack((r0 + c0, r0 + c1, r1 + c0, r1 + c1), -1)
     return BilinearTaps(cell, weight)

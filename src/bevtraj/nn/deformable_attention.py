@@ -53,6 +53,20 @@ class DeformableOutput(NamedTuple):
     weights: torch.Tensor
 
 
+def head_dim(owner: str, d_model: int, num_heads: int, positional_keys: bool) -> int:
+    """``d_model // num_heads``, checked: divisible, and a multiple of 4 with positional keys (sine PE).
+
+    Raises:
+        ValueError: Naming ``owner`` and the sizes.
+    """
+    if d_model % num_heads != 0:
+        raise ValueError(f"{owner}: d_model {d_model} not divisible by num_heads {num_heads}")
+    size = d_model // num_heads
+    if positional_keys and size % 4 != 0:
+        raise ValueError(f"{owner}: positional keys need head_dim % 4 == 0, got {size}")
+    return size
+
+
 class DeformableAttention(nn.Module):
     """Deformable cross-attention from queries into a BEV value map.
 
@@ -82,19 +96,13 @@ class DeformableAttention(nn.Module):
         init_radius_m: float | None = None,
     ) -> None:
         super().__init__()
-        if d_model % num_heads != 0:
-            raise ValueError(f"DeformableAttention: d_model {d_model} not divisible by num_heads {num_heads}")
         self.d_model = d_model
         self.num_heads = num_heads
         self.num_points = num_points
-        self.head_dim = d_model // num_heads
+        self.head_dim = head_dim("DeformableAttention", d_model, num_heads, positional_keys)
         self.grid = grid
         self.positional_keys = positional_keys
         self.pe_temperature = pe_temperature
-        if positional_keys and self.head_dim % 4 != 0:
-            raise ValueError(
-                f"DeformableAttention: positional keys need head_dim % 4 == 0, got {self.head_dim}"
-            )
         # With positional keys the BEV also provides key content: one 1x1 conv gives both.
         self.num_parts = 2 if positional_keys else 1
         self.value_proj = nn.Conv2d(value_dim or d_model, self.num_parts * d_model, kernel_size=1)
@@ -126,6 +134,7 @@ class DeformableAttention(nn.Module):
         reference: torch.Tensor,
         value: torch.Tensor,
         query_pos: torch.Tensor | None = None,
+        value_index: torch.Tensor | None = None,
     ) -> DeformableOutput:
         """Attend from every query to its sampled BEV points.
 
@@ -135,6 +144,8 @@ class DeformableAttention(nn.Module):
             value: (B, C, H, W) BEV map (C = value_dim) in the ego frame (channels-last saves a copy).
             query_pos: (B, Q, D) positional query added to ``query`` before predicting offsets and
                 weights, or None.
+            value_index: (B,) int64 row of ``value`` that each batch row reads, with ``value`` then
+                (M, C, H, W), one map per distinct sensor frame; None: row b reads map b.
 
         Returns:
             :class:`DeformableOutput` with output (B, Q, D), locations (B, Q, heads, points, 2),
@@ -153,7 +164,9 @@ class DeformableAttention(nn.Module):
         locations = reference[:, :, None, None, :] + offsets  # (B, Q, H, P, 2) metres
 
         # Head-major taps (heads, B, Q, P, 4) so every later product is a plain batched matmul.
-        taps = bilinear_taps(locations.permute(2, 0, 1, 3, 4), self.grid, h, w, batch_dim=1)
+        taps = bilinear_taps(
+            locations.permute(2, 0, 1, 3, 4), self.grid, h, w, batch_dim=1, map_index=value_index
+        )
         mass = taps.weight.sum(-1).to(value.dtype)  # (heads, B, Q, P) in-map bilinear mass
         cells = bev_cells(value)  # (B*h*w, C)
         proj_w = self.value_proj.weight.view(self.num_parts, nh, hd, c)

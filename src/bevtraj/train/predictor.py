@@ -112,7 +112,7 @@ class CheckpointPredictor:
             return None
         self.model.eval()
         with torch.no_grad():
-            bev = self.model._bev(batch.to(self.device), None)
+            bev = self.model._bev(batch.to(self.device), None, None)
         return bev.float().cpu()
 
     def scene_batch(

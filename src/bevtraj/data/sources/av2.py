@@ -45,7 +45,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from bevtraj.conventions import CURRENT_INDEX, FUTURE_STEPS, AgentType
+from bevtraj.conventions import BEV_RANGE_M, CURRENT_INDEX, FUTURE_STEPS, AgentType
 from bevtraj.data.inputs import CAMERAS, LIDAR
 from bevtraj.data.schema import CameraFrame, DataError, NDArray, Scene, SensorFrame, Window
 from bevtraj.data.sources.av2_io import (
@@ -177,6 +177,8 @@ class AV2SensorSource(Source):
 
     name: ClassVar[str] = "av2"
     splits: ClassVar[tuple[str, ...]] = ("train", "val", "test", "all")
+    all_agents: ClassVar[bool] = True
+    bev_extent_m: float | None = BEV_RANGE_M
 
     def __init__(
         self,

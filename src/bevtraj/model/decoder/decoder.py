@@ -86,6 +86,7 @@ class IterativeDeformableDecoder(nn.Module):
         context: torch.Tensor,
         context_mask: torch.Tensor,
         bev: torch.Tensor | None,
+        bev_index: torch.Tensor | None = None,
     ) -> DecoderOutput:
         """Decode K trajectories.
 
@@ -96,6 +97,8 @@ class IterativeDeformableDecoder(nn.Module):
             context: (B, N, D) scene context C.
             context_mask: (B, N) bool, True = valid agent.
             bev: (B, D, H, W) decoder BEV value map, or None (trajectory-only).
+            bev_index: (B,) int64 map of each window with ``bev`` (M, D, H, W), one per sensor
+                frame: windows of one frame read one map (no per-window copy), or None.
 
         Returns:
             :class:`DecoderOutput`.
@@ -105,7 +108,9 @@ class IterativeDeformableDecoder(nn.Module):
         sgcp_out: SGCPOutput | None = None
         goals = goal_fde = None
         if self.use_sgcp:
-            sgcp_out = self.sgcp(target_past, target_valid, target_to_ego, context, context_mask, bev)
+            sgcp_out = self.sgcp(
+                target_past, target_valid, target_to_ego, context, context_mask, bev, bev_index
+            )
             query, goals, goal_fde = sgcp_out.query, sgcp_out.goals, sgcp_out.fde
             references = goals.detach()
         else:
@@ -115,13 +120,17 @@ class IterativeDeformableDecoder(nn.Module):
             if self.anchored:  # anchors as offsets from the constant-velocity end point
                 references = references + constant_velocity_end(velocity, self.future_steps, DT)
 
-        stage: StageOutput = self.itp(query, references, context, context_mask, bev, target_to_ego, velocity)
+        stage: StageOutput = self.itp(
+            query, references, context, context_mask, bev, target_to_ego, velocity, bev_index
+        )
         trajs, logits = [stage.traj], [stage.logits]
         itp_locations = stage.locations
         itr_locations: list[torch.Tensor] = []
         x = stage.embedding + self.time_pe.to(stage.embedding.dtype)
         for layer in self.itr:
-            stage = layer(x, stage.traj[..., :2].detach(), context, context_mask, bev, target_to_ego)
+            stage = layer(
+                x, stage.traj[..., :2].detach(), context, context_mask, bev, target_to_ego, bev_index
+            )
             x = stage.embedding
             trajs.append(stage.traj)
             logits.append(stage.logits)

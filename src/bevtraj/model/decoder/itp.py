@@ -24,7 +24,7 @@ from bevtraj.model.config import ModelConfig
 from bevtraj.model.decoder.anchor import constant_acceleration_path
 from bevtraj.model.decoder.gmm_head import GMMHead
 from bevtraj.model.scaling import output_scale
-from bevtraj.nn.deformable_attention import DeformableAttention
+from bevtraj.nn.global_attention import bev_attention
 from bevtraj.nn.mlp import MLP
 from bevtraj.nn.positional import sine_embedding
 
@@ -67,7 +67,8 @@ class InitialTrajectoryPrediction(nn.Module):
         self.ctx_attn = nn.MultiheadAttention(d, dec.num_heads, dropout=dec.dropout, batch_first=True)
         self.norm1, self.norm3 = nn.LayerNorm(d), nn.LayerNorm(d)
         if cfg.use_bev:
-            self.deform = DeformableAttention(
+            self.deform = bev_attention(
+                dec.bev_attention,
                 d,
                 dec.num_heads,
                 dec.num_points,
@@ -104,6 +105,7 @@ class InitialTrajectoryPrediction(nn.Module):
         bev: torch.Tensor | None,
         target_to_ego: torch.Tensor,
         velocity: torch.Tensor | None = None,
+        bev_index: torch.Tensor | None = None,
     ) -> StageOutput:
         """Initial trajectories from the content queries and goals.
 
@@ -115,6 +117,7 @@ class InitialTrajectoryPrediction(nn.Module):
             bev: (B, D, H, W) decoder BEV value map, or None.
             target_to_ego: (B, 3) poses.
             velocity: (B, 2) target-frame velocity at "now" (needed with ``anchor="goal"``).
+            bev_index: (B,) int64 map of each window with ``bev`` (M, D, H, W), one per sensor frame.
 
         Returns:
             :class:`StageOutput` with embedding (B, K, T', D).
@@ -127,7 +130,8 @@ class InitialTrajectoryPrediction(nn.Module):
         if self.use_bev:
             if bev is None:
                 raise ValueError("ITP: bev is required when use_bev is True")
-            out = self.deform(x, se2_apply(target_to_ego, goals), bev, query_pos=pos)
+            ref = se2_apply(target_to_ego, goals)
+            out = self.deform(x, ref, bev, query_pos=pos, value_index=bev_index)
             x = self.norm2(x + self.drop(out.output))
             locations = out.locations
         x = self.norm3(x + self.drop(self.ffn(x)))

@@ -18,7 +18,7 @@ from bevtraj.geometry import se2_apply
 from bevtraj.model.config import ModelConfig
 from bevtraj.model.decoder.gmm_head import GMMHead
 from bevtraj.model.decoder.itp import StageOutput
-from bevtraj.nn.deformable_attention import DeformableAttention
+from bevtraj.nn.global_attention import bev_attention
 from bevtraj.nn.mlp import MLP
 from bevtraj.nn.positional import sine_embedding
 
@@ -42,7 +42,8 @@ class RefinementLayer(nn.Module):
         self.ctx_attn = nn.MultiheadAttention(d, dec.num_heads, dropout=dec.dropout, batch_first=True)
         self.norm_t, self.norm_m, self.norm_c, self.norm_f = (nn.LayerNorm(d) for _ in range(4))
         if cfg.use_bev:
-            self.deform = DeformableAttention(
+            self.deform = bev_attention(
+                dec.bev_attention,
                 d,
                 dec.num_heads,
                 dec.num_points,
@@ -73,6 +74,7 @@ class RefinementLayer(nn.Module):
         context_mask: torch.Tensor,
         bev: torch.Tensor | None,
         target_to_ego: torch.Tensor,
+        bev_index: torch.Tensor | None = None,
     ) -> StageOutput:
         """Refine.
 
@@ -83,6 +85,7 @@ class RefinementLayer(nn.Module):
             context_mask: (B, N) bool, True = valid agent.
             bev: (B, D, H, W) decoder BEV value map, or None.
             target_to_ego: (B, 3) poses.
+            bev_index: (B,) int64 map of each window with ``bev`` (M, D, H, W), one per sensor frame.
 
         Returns:
             :class:`StageOutput`; locations (B, K, T', heads, points, 2).
@@ -113,7 +116,7 @@ class RefinementLayer(nn.Module):
             if bev is None:
                 raise ValueError("ITR: bev is required when use_bev is True")
             ref = se2_apply(target_to_ego, token_xy.reshape(b, k * t, 2))
-            out = self.deform(xc, ref, bev, query_pos=pc)
+            out = self.deform(xc, ref, bev, query_pos=pc, value_index=bev_index)
             xc = self.norm_d(xc + self.drop(out.output))
             locations = out.locations.view(b, k, t, *out.locations.shape[2:])
         xc = self.norm_f(xc + self.drop(self.ffn(xc)))

@@ -216,6 +216,7 @@ class SparseGoalProposal(nn.Module):
         context: torch.Tensor,
         context_mask: torch.Tensor,
         bev: torch.Tensor | None,
+        bev_index: torch.Tensor | None = None,
     ) -> SGCPOutput:
         """Propose K goals.
 
@@ -226,6 +227,7 @@ class SparseGoalProposal(nn.Module):
             context: (B, N, D) scene context C (used only without BEV).
             context_mask: (B, N) bool, True = valid agent.
             bev: (B, D, H, W) decoder BEV value map, or None (trajectory-only).
+            bev_index: (B,) int64 map of each window with ``bev`` (M, D, H, W), one per sensor frame.
 
         Returns:
             :class:`SGCPOutput`.
@@ -243,7 +245,7 @@ class SparseGoalProposal(nn.Module):
             refs_tgt = self.ref_base + self.ref_offsets(h_ref).view(b, -1, 2)
             refs_ego = se2_apply(target_to_ego, refs_tgt)
             query_init = self.bda.query_embed.unsqueeze(0) + self.bda_query(h)[:, None]
-            out = self.bda(bev, reference_init=refs_ego, query_init=query_init)
+            out = self.bda(bev, reference_init=refs_ego, query_init=query_init, value_index=bev_index)
             positions = se2_apply_inverse(target_to_ego, out.positions_ego)
             pe = sine_embedding(positions, q.shape[-1], self.pe_temperature, self.range_m)
             keys, values, padding = out.tokens + self.key_pos(pe), out.tokens, None

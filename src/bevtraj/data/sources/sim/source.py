@@ -74,6 +74,7 @@ class SimSource(Source):
 
     name = "sim"
     splits = ("train", "val", "test")
+    all_agents = True
 
     def __init__(
         self,
@@ -85,6 +86,7 @@ class SimSource(Source):
         progress: bool = True,
     ) -> None:
         self.config: WorldConfig = _world_config(config)
+        self.bev_extent_m = self.config.bev_range_m
         if num_scenes is not None and not isinstance(num_scenes, Mapping):
             raise DataError(f"sim option num_scenes={num_scenes!r}: must map splits to scene counts")
         counts = dict(DEFAULT_SCENES)
@@ -134,6 +136,10 @@ class SimSource(Source):
                         bar.update(done)
             bar.close()
         self._ready.add(split)
+
+    def prepare(self, split: str) -> None:
+        """Generate the split's missing shards (:meth:`ensure`)."""
+        self.ensure(split)
 
     def load_scene(self, name: str) -> Scene:
         m = _NAME.match(name)
