@@ -1,12 +1,16 @@
-"""Accuracy benchmark: the demo's comparison at a larger budget (about half an hour on two CPU cores).
+"""Accuracy benchmark: the demo's comparison on a larger world, by steps (about 55 min, 2 CPU cores).
 
-Generates a larger embedded world (300 train / 60 val scenes), trains the tiny BEVTraj and the
-trajectory-only variant (same model, ``use_bev=False``, same recipe: 6 epochs of 1,200 windows,
-at most 28 minutes each, a cap that should not bind), and
-scores them beside constant velocity on the held-out val split. Writes a Markdown table with the
-paper's columns (minADE5, minADE10, minFDE1, minFDE10, MissRate) to ``--out``/results.md and prints
-the measured minFDE10 / MissRate ratios against the targets (BEVTraj minFDE10 >= 30 % below
-trajectory-only and >= 50 % below constant velocity, lower Miss Rate than both).
+Generates a larger embedded world (300 train / 60 val scenes), pre-trains the sensor encoder for one
+epoch of its frames, trains the plain MLP (6,000 steps of 32), the trajectory-only BEVTraj and
+BEVTraj (LiDAR + cameras, the pre-trained encoder kept fixed) for 1,500 steps of 16 each, with the
+demo's recipe, and BEVTraj on the ground-truth label raster as its BEV (the upper bound of what a
+perfect segmentation would give), then scores them beside constant velocity and CTRV on the held-out
+val split. Every budget is a number of optimizer steps, so a seed gives the same table on any
+machine. Writes results.md / results.json / learning curves under ``--out`` and prints the
+measured ratios against the targets:
+
+* BEVTraj minFDE10 <= 0.25x constant velocity and <= 0.75x trajectory-only,
+* BEVTraj minFDE1 <= 0.65x constant velocity.
 
     .venv/bin/python benchmarks/accuracy.py [--out bench_out/accuracy] [key=value ...]
 """
@@ -16,17 +20,31 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from bevtraj.commands.demo import run_comparison
+from bevtraj.commands.demo import PretrainPlan, run_comparison
 
-BENCH_OVERRIDES: tuple[str, ...] = (
+WORLD: tuple[str, ...] = (
     "data.options.num_scenes.train=300",
     "data.options.num_scenes.val=60",
-    "data.max_train_samples=1200",
+    "data.cache_size=400",
     "data.max_val_samples=400",
-    "train.max_epochs=6",
-    "train.max_time=00:00:28:00",
-    "optim.warmup_epochs=0.3",
-    "optim.schedule_epochs=6",
+)
+STEPS = 1500
+BEVTRAJ: tuple[str, ...] = (
+    f"train.max_steps={STEPS}",
+    f"optim.schedule_steps={STEPS}",
+    "optim.warmup_steps=50",
+    "train.val_every_n_steps=250",
+)
+MLP_STEPS = 6000
+MLP: tuple[str, ...] = (
+    f"train.max_steps={MLP_STEPS}",
+    f"optim.schedule_steps={MLP_STEPS}",
+    "train.val_every_n_steps=500",
+)
+TARGETS: tuple[tuple[str, str, float], ...] = (
+    ("minFDE10", "constant velocity", 0.25),
+    ("minFDE10", "trajectory-only", 0.75),
+    ("minFDE1", "constant velocity", 0.65),
 )
 
 
@@ -34,18 +52,30 @@ def main() -> int:
     formatter = argparse.RawDescriptionHelpFormatter
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=formatter)
     parser.add_argument("--out", type=Path, default=Path("bench_out/accuracy"))
-    parser.add_argument("overrides", nargs="*", metavar="key=value", help="extra overrides (both models)")
+    parser.add_argument("overrides", nargs="*", metavar="key=value", help="extra overrides (every model)")
     args = parser.parse_args()
-    payload = run_comparison(args.out, "demo", [*BENCH_OVERRIDES, *args.overrides], plots=8)
-    scores = payload["scores"]
-    bev, traj, cv = scores["BEVTraj"], scores["trajectory-only"], scores["constant velocity"]
-    print("\nmeasured vs target")
-    print(f"  minFDE10 BEVTraj / trajectory-only = {bev['minFDE10'] / traj['minFDE10']:.3f} (target <= 0.70)")
-    print(f"  minFDE10 BEVTraj / constant velocity = {bev['minFDE10'] / cv['minFDE10']:.3f} (target <= 0.50)")
-    print(
-        f"  MissRate BEVTraj {bev['MissRate']:.3f} vs trajectory-only {traj['MissRate']:.3f}, "
-        f"constant velocity {cv['MissRate']:.3f} (target: lowest)"
+    payload = run_comparison(
+        args.out,
+        "demo",
+        [*WORLD, *args.overrides],
+        plots=8,
+        pretrain=PretrainPlan(epochs=1),
+        upper_bound=True,
+        bevtraj_overrides=BEVTRAJ,
+        mlp_overrides=MLP,
     )
+    scores = payload["scores"]
+    bev = scores["BEVTraj"]
+    print("\nmeasured vs target")
+    for metric, other, target in TARGETS:
+        ratio = bev[metric] / scores[other][metric]
+        verdict = "met" if ratio <= target else "NOT met"
+        print(f"  {metric} BEVTraj / {other} = {ratio:.3f} (target <= {target:.2f}: {verdict})")
+    for metric in ("minFDE1", "minFDE10"):
+        verdict = "ahead" if bev[metric] < scores["MLP"][metric] else "NOT ahead"
+        print(f"  {metric} BEVTraj {bev[metric]:.3f} vs MLP {scores['MLP'][metric]:.3f}: {verdict}")
+    best = min(scores, key=lambda name: scores[name]["MissRate"])
+    print(f"  lowest Miss Rate: {best} ({scores[best]['MissRate']:.3f})")
     return 0
 
 

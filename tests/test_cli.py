@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -158,3 +159,20 @@ def test_scene_protocols_refused_in_one_line(tmp_path: Path, capsys: pytest.Capt
     assert "cannot serve --protocol occupancy: it has no BEV extent" in err and err.count("\n") == 1
     assert main([*args, "--protocol", "scene", "--tracking-option", "miss_prob=2"]) == 2
     assert "bad --tracking-option" in capsys.readouterr().err
+
+
+def test_evaluate_model_mlp(
+    make_checkpoint: Callable[..., Path], scenarionet_root: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--model mlp`` scores an MLP checkpoint and refuses a missing or a BEVTraj checkpoint."""
+    base = ["evaluate", "--source", "scenarionet", "--root", str(scenarionet_root), "--split", "mini_val"]
+    assert main([*base, "--model", "mlp"]) == 2
+    assert "--model mlp needs --checkpoint" in capsys.readouterr().err
+    bevtraj_ckpt = make_checkpoint()
+    assert main([*base, "--model", "mlp", "--checkpoint", str(bevtraj_ckpt)]) == 2
+    assert "holds a 'bevtraj' model" in capsys.readouterr().err
+    mlp_ckpt = make_checkpoint("architecture=mlp")
+    args = [*base, "--model", "mlp", "--checkpoint", str(mlp_ckpt), "--protocol", "paper", "--no-progress"]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("model mlp | scenarionet mini_val | ") and "minFDE10" in out

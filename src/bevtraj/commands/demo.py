@@ -97,6 +97,8 @@ def run_comparison(
     mlp_config: str = "mlp",
     pretrain: PretrainPlan = PretrainPlan(),
     upper_bound: bool = False,
+    bevtraj_overrides: Sequence[str] = (),
+    mlp_overrides: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Generate the world, pre-train the sensor encoder, train every model, score, plot, report.
 
@@ -109,6 +111,8 @@ def run_comparison(
         mlp_config: The MLP baseline's training config.
         pretrain: The sensor-encoder pre-training plan.
         upper_bound: Also train BEVTraj on the ground-truth label raster (``sensor.mode=labels``).
+        bevtraj_overrides: Overrides of the BEVTraj configs only (both variants, the upper bound).
+        mlp_overrides: Overrides of the MLP config only.
 
     Returns:
         The results.json payload (scores per model with the paper's columns, steps, timings).
@@ -135,16 +139,24 @@ def run_comparison(
     sensor_ckpt = out / "pretrain" / PRETRAIN_FILE
     # Every config is built (and so checked) before any work starts.
     configs = {
-        "MLP": load_config(mlp_config, [*base, "train.name=mlp"]),
-        "trajectory-only": load_config(config, [*base, "train.name=trajectory_only", "model.use_bev=false"]),
+        "MLP": load_config(mlp_config, [*base, *mlp_overrides, "train.name=mlp"]),
+        "trajectory-only": load_config(
+            config, [*base, *bevtraj_overrides, "train.name=trajectory_only", "model.use_bev=false"]
+        ),
         "BEVTraj": load_config(
             config,
-            [*base, "train.name=bevtraj", f"train.sensor_init={sensor_ckpt}", "train.freeze_sensor=true"],
+            [
+                *base,
+                *bevtraj_overrides,
+                "train.name=bevtraj",
+                f"train.sensor_init={sensor_ckpt}",
+                "train.freeze_sensor=true",
+            ],
         ),
     }
     if upper_bound:
         configs["BEVTraj (label raster)"] = load_config(
-            config, [*base, "train.name=bevtraj_labels", "sensor.mode=labels"]
+            config, [*base, *bevtraj_overrides, "train.name=bevtraj_labels", "sensor.mode=labels"]
         )
     cfg_bev = configs["BEVTraj"]
     clock = _Clock()
@@ -227,6 +239,8 @@ def pretrain_sensor_encoder(cfg: Any, path: Path, plan: PretrainPlan, progress: 
             shuffle=split == data.train_split,
             seed=cfg.train.seed,
             source_options=dict(data.options),
+            mode=cfg.sensor.mode,
+            progress=progress,
         )
         for split in (data.train_split, data.val_split)
     ]

@@ -37,10 +37,29 @@ def _checkpoint_predictor(args: argparse.Namespace) -> Predictor:
     return CheckpointPredictor(args.checkpoint, args.device)
 
 
+def _mlp_predictor(args: argparse.Namespace) -> Predictor:
+    """The plain MLP baseline: a checkpoint of ``bevtraj train mlp`` (refused for any other model)."""
+    from bevtraj.train.predictor import CheckpointPredictor
+
+    if args.checkpoint is None:
+        raise InputError("--model mlp needs --checkpoint CKPT (a run of 'bevtraj train mlp')")
+    predictor = CheckpointPredictor(args.checkpoint, args.device)
+    check_architecture(predictor, "mlp", args.checkpoint)
+    return predictor
+
+
+def check_architecture(predictor: Predictor, expected: str, path: Path) -> None:
+    """Refuse a checkpoint of another architecture than ``--model`` names."""
+    found = getattr(getattr(predictor, "config", None), "architecture", None)
+    if found != expected:
+        raise InputError(f"--model {expected}: {path} holds a {found!r} model, not {expected!r}")
+
+
 PREDICTORS: dict[str, PredictorFactory] = {
     "cv": lambda args: ConstantVelocity(),
     "ctrv": lambda args: CTRV(),
     "checkpoint": _checkpoint_predictor,
+    "mlp": _mlp_predictor,
 }
 """``--model`` name -> factory(parsed args) -> predictor."""
 
@@ -130,8 +149,10 @@ def run(args: argparse.Namespace) -> int:
         from bevtraj.train.predictor import CheckpointPredictor, checkpoint_data_defaults
 
         config = None
-        if args.model in (None, "checkpoint"):  # read the checkpoint once, for the model and its data
+        if args.model in (None, "checkpoint", "mlp"):  # read it once, for the model and its data
             trained = CheckpointPredictor(args.checkpoint, args.device)
+            if args.model == "mlp":
+                check_architecture(trained, "mlp", args.checkpoint)
             predictor, config = trained, trained.config
         source_options = checkpoint_data_defaults(args, config)
     source_options.update(parse_source_options(args.source_option))
