@@ -1,0 +1,393 @@
+"""How realistic is the embedded world? Its statistics beside nuScenes-mini's, as a Markdown table.
+
+Sim: ``--scenes`` scenes of the ``demo`` preset (what ``bevtraj demo`` trains on; train-split seeds
+0..N-1), generated into ``--out`` (kept) or a temporary folder. Real: the 10 nuScenes v1.0-mini
+scenes as ScenarioNet tracks (source ``scenarionet``) and the one real nuScenes sensor keyframe of
+the mmdet3d demo (its LIDAR_TOP sweep and six 1600 x 900 images, read with the ``nuscenes`` source's
+readers), from ``../shared/data/real`` or $BEVTRAJ_REAL_DATA.
+
+nuScenes annotates at 2 Hz (ScenarioNet's 10 Hz steps between keyframes are linear interpolation),
+so every track statistic is measured on 2 Hz columns for both: nuScenes' keyframes and every 5th step
+of the world, with derivatives as backward differences on the columns' time stamps
+(:mod:`bevtraj.data.statistics`). The ``sim @ 10 Hz`` column repeats the world's values on all its
+steps (what a 10 Hz derivative of the same tracks gives). The gap is (sim - real) / real, or
+sim - real in percentage points (pp) for shares.
+
+    python benchmarks/world_realism.py --scenes 24 [--workers 2] [--out DIR] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bevtraj.conventions import CAMERA_NAMES, KEYFRAME_STRIDE, AgentType
+from bevtraj.data import statistics as st
+from bevtraj.data.safe_pickle import load_pickle
+from bevtraj.data.schema import CameraFrame, Scene, SensorFrame
+from bevtraj.data.sources.base import make_source
+from bevtraj.data.sources.nuscenes import load_scaled_image, read_lidar_bin
+from bevtraj.data.sources.sim.lidar import LIDAR_MOUNT
+
+ROOT = Path(__file__).resolve().parents[1]
+REAL = Path(os.environ.get("BEVTRAJ_REAL_DATA", ROOT.parent / "shared" / "data" / "real"))
+V, P, C, O = AgentType.VEHICLE, AgentType.PEDESTRIAN, AgentType.CYCLIST, AgentType.OTHER
+
+
+@dataclass(frozen=True)
+class Row:
+    """One table row: ``key`` in the stats dicts, how to show it, and the rate it is measured at."""
+
+    key: str
+    label: str
+    rate: str
+    kind: str = "value"  # "value" (relative gap), "share" (pp gap) or "text"
+    unit: str = ""
+    digits: int = 2
+
+
+ROWS: tuple[Row, ...] = (
+    # The issue's table.
+    Row("never_moving", "vehicles that never move (path <= 6 m)", "2 Hz, per track", "share"),
+    Row("standing_near", "standing vehicles (< 0.5 m/s) within 50 m, per frame (mean)", "2 Hz frames"),
+    Row("parked_near", "never-moving vehicles within 50 m, per frame (mean)", "2 Hz frames"),
+    Row("ped_near_mean", "pedestrians within 50 m, per frame (mean)", "2 Hz frames"),
+    Row("ped_near_p90", "pedestrians within 50 m, per frame (p90)", "2 Hz frames", digits=1),
+    Row("other_near", "static objects (type OTHER: cones, barriers) within 50 m, per frame", "2 Hz frames"),
+    Row("speed_p99", "moving-vehicle speed p99", "2 Hz", unit="m/s"),
+    Row("accel_p99", "longitudinal acceleration p99", "2 Hz", unit="m/s²"),
+    Row("brake_p99", "braking (deceleration) p99", "2 Hz", unit="m/s²"),
+    Row("future_standing", "6 s futures standing throughout", "2 Hz windows", "share"),
+    Row("future_start", "6 s futures accelerating from a stop", "2 Hz windows", "share"),
+    Row("curv_p50", "median |curvature| at speed > 2 m/s", "2 Hz", unit="1/m", digits=5),
+    Row("near_straight", "near-straight steps (radius > 500 m) at speed > 2 m/s", "2 Hz", "share"),
+    Row("full_past", "agents within 50 m with a full 2 s past", "2 Hz frames", "share"),
+    Row("full_future", "agents within 50 m with a full 6 s future", "2 Hz frames", "share"),
+    Row("lidar_points", "LiDAR points per sweep at >= 1 m", "one sweep", digits=0),
+    Row("lidar_far", "LiDAR points per sweep beyond 40 m", "one sweep", digits=0),
+    Row("lidar_max_range", "LiDAR max range per sweep", "one sweep", unit="m", digits=0),
+    Row("lidar_high", "LiDAR share of points above 0.5 m", "one sweep", "share"),
+    Row("camera_resolution", "camera resolution (W x H)", "image", "text"),
+    Row("saturation", "camera saturation, daytime, at 112 x 63 (HSV S, %)", "image", digits=1),
+    # More.
+    Row("veh_near", "vehicles within 50 m, per frame (mean)", "2 Hz frames"),
+    Row("cyc_near", "cyclists within 50 m, per frame (mean)", "2 Hz frames"),
+    Row("speed_p50", "moving-vehicle speed p50", "2 Hz", unit="m/s"),
+    Row("speed_p90", "moving-vehicle speed p90", "2 Hz", unit="m/s"),
+    Row("ped_speed_p50", "pedestrian speed p50 (all steps)", "2 Hz", unit="m/s"),
+    Row("ped_speed_p90", "pedestrian speed p90 (all steps)", "2 Hz", unit="m/s"),
+    Row("accel_abs_p50", "|longitudinal acceleration| p50", "2 Hz", unit="m/s²"),
+    Row("accel_abs_p90", "|longitudinal acceleration| p90", "2 Hz", unit="m/s²"),
+    Row("jerk_p50", "|jerk| p50", "2 Hz", unit="m/s³"),
+    Row("jerk_p90", "|jerk| p90", "2 Hz", unit="m/s³"),
+    Row("jerk_p99", "|jerk| p99", "2 Hz", unit="m/s³"),
+    Row("yaw_p50", "|yaw rate| p50 at speed > 2 m/s", "2 Hz", unit="rad/s", digits=4),
+    Row("yaw_p90", "|yaw rate| p90 at speed > 2 m/s", "2 Hz", unit="rad/s", digits=3),
+    Row("yaw_p99", "|yaw rate| p99 at speed > 2 m/s", "2 Hz", unit="rad/s", digits=3),
+    Row("curv_p90", "|curvature| p90 at speed > 2 m/s", "2 Hz", unit="1/m", digits=4),
+    Row("curv_p99", "|curvature| p99 at speed > 2 m/s", "2 Hz", unit="1/m", digits=4),
+    Row("cv_1s", "constant-velocity error at 1 s (mean)", "2 Hz windows", unit="m"),
+    Row("cv_3s", "constant-velocity error at 3 s (mean)", "2 Hz windows", unit="m"),
+    Row("cv_6s", "constant-velocity error at 6 s (mean)", "2 Hz windows", unit="m"),
+    Row("man_straight", "6 s futures: straight", "2 Hz windows", "share"),
+    Row("man_left", "6 s futures: left turn (> 15°)", "2 Hz windows", "share"),
+    Row("man_right", "6 s futures: right turn (> 15°)", "2 Hz windows", "share"),
+    Row("man_stop", "6 s futures: standing at 6 s", "2 Hz windows", "share"),
+    Row("windows", "6 s vehicle windows measured (count)", "2 Hz windows", digits=0),
+    Row(
+        "track_valid_share",
+        "track completeness: share of the log an agent is annotated",
+        "per track",
+        "share",
+    ),
+    Row("track_whole_log", "tracks annotated over the whole log", "per track", "share"),
+    Row("tracks_vehicle", "vehicle tracks measured (count)", "per track", digits=0),
+)
+SHARE_KEYS = {r.key for r in ROWS if r.kind == "share"}
+
+
+def _mean(values: Iterable[float]) -> float:
+    v = np.asarray(list(values), dtype=np.float64)
+    return float(v.mean()) if v.size else float("nan")
+
+
+def track_statistics(grids: list[st.TrackGrid]) -> dict[str, float]:
+    """Every track row (see ``ROWS``) over the grids of several scenes.
+
+    Vehicle statistics exclude the ego (an annotated agent is what a model predicts); the windows
+    are vehicles within 50 m of the ego whose track moves (path > 6 m), at every column with a
+    velocity and a full 6 s future.
+    """
+    acc: dict[str, list[Any]] = {
+        k: []
+        for k in (
+            "path",
+            "standing",
+            "parked",
+            "ped",
+            "other",
+            "veh",
+            "cyc",
+            "speed",
+            "ped_speed",
+            "accel",
+            "jerk",
+            "yaw",
+            "curv",
+            "past",
+            "future",
+            "valid_share",
+        )
+    }
+    fut: list[st.Futures] = []
+    for g in grids:
+        k = st.kinematics(g)
+        near = st.near_ego(g)
+        veh = st.type_rows(g, V)
+        path = st.path_lengths(g)
+        acc["path"].append(path[veh])
+        parked = veh & (path <= st.NEVER_MOVING_PATH_M)
+        standing = k.speed_ok & (k.speed < st.MOVING_SPEED)
+        acc["standing"].append(st.counts_per_frame(g, near & veh[:, None] & standing))
+        acc["parked"].append(st.counts_per_frame(g, near & parked[:, None]))
+        for key, t in (("ped", P), ("other", O), ("veh", V), ("cyc", C)):
+            acc[key].append(st.counts_per_frame(g, near & st.type_rows(g, t)[:, None]))
+        vok = veh[:, None]
+        acc["speed"].append(k.speed[vok & k.speed_ok & (k.speed > st.MOVING_SPEED)])
+        acc["ped_speed"].append(k.speed[st.type_rows(g, P)[:, None] & k.speed_ok])
+        acc["accel"].append(k.accel[vok & k.accel_ok])
+        acc["jerk"].append(np.abs(k.jerk[vok & k.jerk_ok]))
+        acc["yaw"].append(np.abs(k.yaw_rate[vok & k.turn_ok]))
+        acc["curv"].append(np.abs(k.curvature[vok & k.turn_ok]))
+        past, future = st.horizon_completeness(g, near)
+        acc["past"].append(past)
+        acc["future"].append(future)
+        seen = near.any(axis=1)
+        acc["valid_share"].append(st.track_completeness(g, np.flatnonzero(seen)))
+        moving = veh & (path > st.NEVER_MOVING_PATH_M)
+        fut.append(st.futures(g, near & moving[:, None]))
+    cat = {key: np.concatenate(v) if v else np.zeros(0) for key, v in acc.items()}
+    f = _concat_futures(fut)
+    man = st.manoeuvres(f)
+    pc = st.percentile
+    out = {
+        "never_moving": float((cat["path"] <= st.NEVER_MOVING_PATH_M).mean()),
+        "standing_near": _mean(cat["standing"]),
+        "parked_near": _mean(cat["parked"]),
+        "ped_near_mean": _mean(cat["ped"]),
+        "ped_near_p90": pc(cat["ped"], 90),
+        "other_near": _mean(cat["other"]),
+        "veh_near": _mean(cat["veh"]),
+        "cyc_near": _mean(cat["cyc"]),
+        "speed_p50": pc(cat["speed"], 50),
+        "speed_p90": pc(cat["speed"], 90),
+        "speed_p99": pc(cat["speed"], 99),
+        "ped_speed_p50": pc(cat["ped_speed"], 50),
+        "ped_speed_p90": pc(cat["ped_speed"], 90),
+        "accel_p99": pc(cat["accel"], 99),
+        "brake_p99": pc(-cat["accel"], 99),
+        "accel_abs_p50": pc(np.abs(cat["accel"]), 50),
+        "accel_abs_p90": pc(np.abs(cat["accel"]), 90),
+        "jerk_p50": pc(cat["jerk"], 50),
+        "jerk_p90": pc(cat["jerk"], 90),
+        "jerk_p99": pc(cat["jerk"], 99),
+        "yaw_p50": pc(cat["yaw"], 50),
+        "yaw_p90": pc(cat["yaw"], 90),
+        "yaw_p99": pc(cat["yaw"], 99),
+        "curv_p50": pc(cat["curv"], 50),
+        "curv_p90": pc(cat["curv"], 90),
+        "curv_p99": pc(cat["curv"], 99),
+        "near_straight": float((cat["curv"] < 1.0 / st.STRAIGHT_RADIUS_M).mean()),
+        "full_past": float(cat["past"].mean()),
+        "full_future": float(cat["future"].mean()),
+        "future_standing": float(st.standing_throughout(f).mean()),
+        "future_start": float(st.starting_from_stop(f).mean()),
+        "windows": float(f.count),
+        "track_valid_share": float(cat["valid_share"].mean()),
+        "track_whole_log": float((cat["valid_share"] >= 1.0).mean()),
+        "tracks_vehicle": float(cat["path"].size),
+    }
+    for h, key in zip(f.horizons_s, ("cv_1s", "cv_3s", "cv_6s"), strict=True):
+        out[key] = float(f.cv_error[:, list(f.horizons_s).index(h)].mean())
+    for i, name in enumerate(st.MANOEUVRES):
+        out[f"man_{name}"] = float((man == i).mean())
+    return out
+
+
+def _concat_futures(parts: list[st.Futures]) -> st.Futures:
+    names = ("speed_now", "max_speed", "end_speed", "heading_change", "cv_error")
+    a, b, c, d, e = (np.concatenate([getattr(p, name) for p in parts]) for name in names)
+    return st.Futures(a, b, c, d, e, parts[0].horizons_s)
+
+
+def sensor_statistics(
+    frames: list[tuple[SensorFrame, bool]], sensor_xy: tuple[float, float]
+) -> dict[str, float | str]:
+    """LiDAR and camera rows over sensor frames (each with whether it is daytime)."""
+    lidar = [st.lidar_sweep_stats(f.lidar, sensor_xy) for f, _ in frames]
+    sat = [st.mean_saturation(c.image) for f, day in frames if day for c in f.cameras]
+    sizes = sorted({(c.image.shape[1], c.image.shape[0]) for f, _ in frames for c in f.cameras})
+    return {
+        "lidar_points": _mean(s.points for s in lidar),
+        "lidar_far": _mean(s.far_points for s in lidar),
+        "lidar_max_range": _mean(s.max_range_m for s in lidar),
+        "lidar_high": _mean(s.high_share for s in lidar),
+        "saturation": _mean(sat),
+        "camera_resolution": ", ".join(f"{w} x {h}" for w, h in sizes),
+        "camera_pixels": float(sizes[0][0] * sizes[0][1]) if sizes else float("nan"),
+    }
+
+
+def load_real_keyframe(folder: Path) -> tuple[SensorFrame, tuple[float, float]]:
+    """The mmdet3d demo keyframe as a one-sweep ``SensorFrame`` and its LiDAR's x, y in the ego frame."""
+    info = load_pickle(next(folder.glob("*.pkl")))["data_list"][0]
+    raw = read_lidar_bin(folder / info["lidar_points"]["lidar_path"])
+    l2e = np.asarray(info["lidar_points"]["lidar2ego"], dtype=np.float64)
+    xyz = raw[:, :3].astype(np.float64) @ l2e[:3, :3].T + l2e[:3, 3]
+    lidar = np.column_stack((xyz, raw[:, 3], np.zeros(len(raw)))).astype(np.float32)
+    cams = []
+    for name in CAMERA_NAMES:
+        cam = info["images"][name]
+        k = np.asarray(cam["cam2img"], dtype=np.float64)[:3, :3]
+        image, k = load_scaled_image(folder / cam["img_path"], k, 1.0)
+        cams.append(CameraFrame(name, image, k, np.asarray(cam["cam2ego"], dtype=np.float64)))
+    return SensorFrame(lidar, tuple(cams)), (float(l2e[0, 3]), float(l2e[1, 3]))
+
+
+def sim_statistics(
+    scenes: int, workers: int, out: Path
+) -> tuple[dict[str, float], dict[str, float], dict[str, float | str], float]:
+    """(2 Hz track stats, 10 Hz track stats, sensor stats, generation seconds) of the demo world."""
+    src = make_source(
+        "sim",
+        root=out,
+        num_scenes={"train": scenes, "val": 0, "test": 0},
+        config="demo",
+        workers=workers,
+        progress=False,
+    )
+    t0 = time.perf_counter()
+    src.prepare("train")
+    gen_s = time.perf_counter() - t0
+    g2, g10, frames = [], [], []
+    for name in src.scene_names("train"):
+        scene = src.load_scene(name)
+        g2.append(st.track_grid(scene, stride=KEYFRAME_STRIDE))
+        g10.append(st.track_grid(scene, stride=1))
+        frames += [(scene.sensors[t], "night" not in scene.tags) for t in sorted(scene.sensors)]
+    sensor_xy = (float(LIDAR_MOUNT[0]), float(LIDAR_MOUNT[1]))
+    return track_statistics(g2), track_statistics(g10), sensor_statistics(frames, sensor_xy), gen_s
+
+
+def real_statistics(real: Path) -> tuple[dict[str, float], dict[str, float | str], int]:
+    """(track stats on nuScenes-mini keyframes, sensor stats of the demo keyframe, scene count)."""
+    src = make_source("scenarionet", root=real / "scenarionet_nuscenes_mini")
+    scenes: list[Scene] = [src.load_scene(n) for n in src.scene_names("all")]
+    tracks = track_statistics([st.track_grid(s) for s in scenes])
+    frame, sensor_xy = load_real_keyframe(real / "mmdet3d_nuscenes_demo" / "demo" / "data" / "nuscenes")
+    return tracks, sensor_statistics([(frame, True)], sensor_xy), len(scenes)
+
+
+def _fmt(value: Any, row: Row) -> str:
+    if isinstance(value, str):
+        return value
+    if value is None or not math.isfinite(value):
+        return "n/a"
+    if row.kind == "share":
+        return f"{100 * value:.1f} %"
+    text = f"{value:,.{row.digits}f}"
+    return f"{text} {row.unit}".strip()
+
+
+def gap(sim: Any, real: Any, row: Row, pixels: tuple[float, float] | None = None) -> str:
+    """The gap column: (sim - real) / real in %, or sim - real in percentage points for shares."""
+    if row.kind == "text":
+        if pixels is None or not all(math.isfinite(p) and p > 0 for p in pixels):
+            return "n/a"
+        return f"{100 * (pixels[0] / pixels[1] - 1):+.1f} % pixels"
+    if not (isinstance(sim, float) and isinstance(real, float)) or not (
+        math.isfinite(sim) and math.isfinite(real)
+    ):
+        return "n/a"
+    if row.kind == "share":
+        return f"{100 * (sim - real):+.1f} pp"
+    if real == 0:
+        return "n/a (real is 0)"
+    return f"{100 * (sim - real) / abs(real):+.0f} %"
+
+
+def table(
+    sim: dict[str, Any], sim10: dict[str, Any], real: dict[str, Any]
+) -> tuple[str, list[dict[str, Any]]]:
+    """The Markdown table and its rows as dicts (for ``--json``)."""
+    lines = [
+        "| statistic | measured at | sim (demo preset) | real (nuScenes) | gap | sim @ 10 Hz |",
+        "|---|---|---|---|---|---|",
+    ]
+    records = []
+    for row in ROWS:
+        s, r = sim.get(row.key, float("nan")), real.get(row.key, float("nan"))
+        native = row.rate.startswith("2 Hz") and row.key in sim10 and row.key not in ("tracks_vehicle",)
+        s10 = sim10[row.key] if native else None
+        pixels = (sim.get("camera_pixels", math.nan), real.get("camera_pixels", math.nan))
+        g = gap(s, r, row, pixels if row.kind == "text" else None)
+        lines.append(
+            f"| {row.label} | {row.rate} | {_fmt(s, row)} | {_fmt(r, row)} | {g} | "
+            f"{_fmt(s10, row) if native else ''} |"
+        )
+        records.append(
+            {"key": row.key, "label": row.label, "rate": row.rate, "kind": row.kind, "unit": row.unit}
+            | {"sim": s, "real": r, "gap": g, "sim_10hz": s10}
+        )
+    return "\n".join(lines), records
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--scenes", type=int, default=24, help="sim scenes to generate (demo preset)")
+    parser.add_argument("--workers", type=int, default=2, help="processes generating the world")
+    parser.add_argument("--out", type=Path, default=None, help="keep the generated world here")
+    parser.add_argument("--json", type=Path, default=None, help="also write the rows to this JSON file")
+    parser.add_argument("--real", type=Path, default=REAL, help="the shared real-data folder")
+    args = parser.parse_args(argv)
+    t0 = time.perf_counter()
+    if args.out is not None:
+        sim_tracks, sim10, sim_sensors, gen_s = sim_statistics(args.scenes, args.workers, args.out)
+    else:
+        with tempfile.TemporaryDirectory() as tmp:
+            sim_tracks, sim10, sim_sensors, gen_s = sim_statistics(args.scenes, args.workers, Path(tmp))
+    sim: dict[str, Any] = {**sim_tracks, **sim_sensors}
+    real: dict[str, Any] = {}
+    n_real = 0
+    if (args.real / "scenarionet_nuscenes_mini").is_dir() and (args.real / "mmdet3d_nuscenes_demo").is_dir():
+        real_tracks, real_sensors, n_real = real_statistics(args.real)
+        real = {**real_tracks, **real_sensors}
+    else:
+        print(f"real data not found under {args.real}: the real column is empty", file=sys.stderr)
+    text, records = table(sim, sim10, real)
+    print(
+        f"sim: {args.scenes} demo-preset scenes (generated in {gen_s:.0f} s, {args.workers} workers) | "
+        f"real: {n_real} nuScenes-mini scenes + 1 sensor keyframe | {time.perf_counter() - t0:.0f} s in all\n"
+    )
+    print(text)
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        payload = {"scenes": args.scenes, "real_scenes": n_real, "rows": records}
+        args.json.write_text(json.dumps(payload, indent=2, default=float) + "\n")
+
+
+if __name__ == "__main__":
+    main()
