@@ -95,6 +95,27 @@ def test_lru_cache_bounds_scene_loads() -> None:
         WindowDataset(source, "all", cache_size=0)
 
 
+def test_memoized_samples_are_built_once_and_equal_fresh_ones() -> None:
+    import pickle
+
+    source = MemorySource()
+    memo = WindowDataset(source, "all", max_agents=4, cache_size=1, memoize=True)
+    fresh = WindowDataset(MemorySource(), "all", max_agents=4, cache_size=1)
+    loads = len(source.loads)
+    first = [memo[i] for i in range(len(memo))]
+    assert len(source.loads) > loads  # built from scenes once
+    loads = len(source.loads)
+    again = [memo[i] for i in range(len(memo))]
+    assert len(source.loads) == loads and all(a is b for a, b in zip(first, again, strict=True))
+    for i in (0, 13, 26):
+        np.testing.assert_array_equal(memo[i].agents_past, fresh[i].agents_past)
+        np.testing.assert_array_equal(memo[i].agents_future, fresh[i].agents_future)
+    collate_samples(first[:4]).agents_past.zero_()  # collation copies: the memo stays intact
+    np.testing.assert_array_equal(memo[0].agents_past, fresh[0].agents_past)
+    copy = pickle.loads(pickle.dumps(memo))  # a DataLoader worker starts with an empty memo
+    assert copy._samples == {}
+
+
 def test_select_windows_rules() -> None:
     scene = straight_scene("s", n_agents=4)
     valid = scene.valid.copy()

@@ -13,6 +13,7 @@ data:
   batch_size: 16
   group_by_frame: true      # a batch holds all targets of ~4 sensor frames: each BEV is computed once
   cache_size: 128           # the whole demo world stays decoded in memory
+  memoize_samples: true     # and every window is built once, not once per epoch
   max_val_samples: 192      # the learning-curve validation; the demo scores the whole split
 optim:
   lr: 1.0e-3

@@ -39,6 +39,8 @@ class WindowDataset(Dataset[Sample]):
             then carry only the sensor inputs named here.
         ego_targets: Also predict the ego at every frame of the source's windows where it has a
             full future (:func:`bevtraj.data.targets.ego_windows`).
+        memoize: Keep every sample once built (per process): a small split is then built once,
+            not once per epoch. Samples are never modified (collation copies), so this is safe.
 
     Raises:
         DataError: No scene of the split could be read, or no window offers the required inputs.
@@ -55,6 +57,7 @@ class WindowDataset(Dataset[Sample]):
         progress: bool = False,
         require: Collection[str] = (),
         ego_targets: bool = False,
+        memoize: bool = False,
     ) -> None:
         if cache_size < 1:
             raise ValueError(f"cache_size must be >= 1, got {cache_size}")
@@ -68,6 +71,7 @@ class WindowDataset(Dataset[Sample]):
         self.cache_size = cache_size
         self.require = frozenset(require)
         self._cache: OrderedDict[str, Scene] = OrderedDict()
+        self._samples: dict[int, Sample] | None = {} if memoize else None
         self.windows: list[Window] = []
         self.skipped: list[str] = []
         self.unserved = 0
@@ -133,9 +137,14 @@ class WindowDataset(Dataset[Sample]):
         return len(self.windows)
 
     def __getitem__(self, index: int) -> Sample:
+        if self._samples is not None and index in self._samples:
+            return self._samples[index]
         window = self.windows[index]
         sample = make_sample(self._load(window.scene), window, self.max_agents, sensors=self.sensors)
-        return keep_sensor_inputs(sample, self.require) if self.require else sample
+        sample = keep_sensor_inputs(sample, self.require) if self.require else sample
+        if self._samples is not None:
+            self._samples[index] = sample
+        return sample
 
     def _load(self, name: str) -> Scene:
         scene = self._cache.get(name)
@@ -152,4 +161,5 @@ class WindowDataset(Dataset[Sample]):
         # DataLoader workers get the index, not the parent's cached scenes.
         state = self.__dict__.copy()
         state["_cache"] = OrderedDict()
+        state["_samples"] = None if self._samples is None else {}
         return state

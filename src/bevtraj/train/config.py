@@ -61,6 +61,8 @@ class DataConfig:
         max_train_samples: Optional cap on the training windows (evenly spread).
         max_val_samples: Optional cap on the validation windows.
         cache_size: Scenes kept in memory per process.
+        memoize_samples: Keep every built sample in memory (per process), so a split that fits
+            is built once rather than once per epoch (the demo world: ~2,100 windows).
         group_by_frame: Training batches keep the targets of one sensor frame together, so the model
             computes each frame's BEV (sensor encoder, reductions, encoder BDA) once per batch.
     """
@@ -78,6 +80,7 @@ class DataConfig:
     max_train_samples: int | None = None
     max_val_samples: int | None = None
     cache_size: int = 8
+    memoize_samples: bool = False
     group_by_frame: bool = False
 
 

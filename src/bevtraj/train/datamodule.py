@@ -326,6 +326,7 @@ def build_datamodule(cfg: ExperimentConfig) -> BEVTrajDataModule:
             cache_size=data.cache_size,
             progress=cfg.train.progress_bar,
             require=require,
+            memoize=data.memoize_samples,
         )
 
     return BEVTrajDataModule(
