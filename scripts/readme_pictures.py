@@ -17,17 +17,13 @@ import argparse
 import tempfile
 from pathlib import Path
 
-import numpy as np
 import torch
 
 import bevtraj
-from bevtraj.commands.viz import default_time
 from bevtraj.train.config import load_config
 from bevtraj.train.predictor import source_for
 from bevtraj.train.trainer import fit
-from bevtraj.viz.channels import plot_channels
-from bevtraj.viz.window import plot_window
-from bevtraj.viz.worlds import plot_worlds
+from bevtraj.viz.explain import explain_scene
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -62,35 +58,8 @@ def main(argv: list[str] | None = None) -> None:
     predictor = bevtraj.load(result.last_checkpoint)
     source, split = source_for(predictor)
     scene = source.load_scene(source.scene_names(split)[0])
-    t = default_time(scene, predictor)
-    batch = predictor.scene_batch(scene, t)
-    pred = predictor.predict(batch)
-    bev = predictor.bev(batch)
-    assert bev is not None
-    future = batch.agents_future[:, 0, :, :2]
-    range_m = predictor.config.model.bev_range_m
-    near = batch.target_to_ego[:, :2].norm(dim=-1) < 0.5 * range_m
-    moved = (future[:, -1] - future[:, 0]).norm(dim=-1) * batch.agents_future_valid[:, 0].all(-1) * near
-    index = int(np.argmax(moved.numpy()))
     trained = f"tiny BEVTraj ({args.sensor_mode}) after {result.module.global_step} training steps"
-    pictures = [
-        plot_window(
-            batch,
-            index,
-            pred,
-            args.out / "viz_window.png",
-            bev=bev,
-            range_m=range_m,
-            title=f"{batch.sample_ids[index]} ({trained})",
-        ).path,
-        plot_worlds(batch, pred, args.out / "viz_worlds.png", range_m=range_m).path,
-        plot_channels(
-            bev[index].numpy(),
-            args.out / "viz_channels.png",
-            range_m=range_m,
-            title=f"BEV channels of {batch.sample_ids[index]} ({trained})",
-        ).path,
-    ]
+    pictures = explain_scene(predictor, scene, args.out, trained)
     for path in pictures:
         print(f"{path}: {path.stat().st_size / 1e3:.0f} kB")
 

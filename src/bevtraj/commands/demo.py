@@ -6,8 +6,9 @@
    machine): the plain MLP (``mlp`` config), the trajectory-only BEVTraj and BEVTraj (LiDAR + cameras,
    the pre-trained encoder kept fixed), the two BEVTraj variants with the same recipe,
 4. scores them beside constant velocity and CTRV on the held-out val split (the paper's columns),
-5. writes the table (results.md / results.json), the learning curves (learning_curves.csv / .png) and
-   PNGs of predictions over the BEV.
+5. writes the table (results.md / results.json), the learning curves (learning_curves.csv / .png),
+   PNGs of predictions over the BEV and the pictures that explain BEVTraj on one val scene step
+   (``explain_window`` / ``_worlds`` / ``_channels.png``: sampling locations, joint worlds, BEV channels).
 """
 
 from __future__ import annotations
@@ -15,10 +16,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import multiprocessing
 import os
 import sys
 import time
 from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,7 +34,7 @@ PRETRAIN_FILE = "sensor_pretrain.ckpt"
 class PretrainPlan:
     """Sensor-encoder pre-training of the demo (map segmentation on the train split's frames)."""
 
-    epochs: int = 2
+    epochs: int = 1
     batch_size: int = 4
     lr: float = 2e-3
 
@@ -125,9 +128,11 @@ def run_comparison(
     from bevtraj.train.checkpoint import CheckpointError
     from bevtraj.train.config import load_config
     from bevtraj.train.predictor import CheckpointPredictor
-    from bevtraj.train.trainer import fit
 
-    torch.set_num_threads(max(1, os.cpu_count() or 1))
+    # One thread per training run whatever the machine (the same seed gives the same numbers on
+    # any machine); the runs without sensors train in a second process beside the sensor lane.
+    torch.set_num_threads(1)
+    parallel = (os.cpu_count() or 1) >= 2
     out = Path(out)
     base = [
         f"data.root={out / 'world'}",
@@ -138,10 +143,12 @@ def run_comparison(
     ]
     sensor_ckpt = out / "pretrain" / PRETRAIN_FILE
     # Every config is built (and so checked) before any work starts.
+    quiet = ["train.progress_bar=false"] if parallel else []  # one progress bar on screen: the sensor lane's
     configs = {
-        "MLP": load_config(mlp_config, [*base, *mlp_overrides, "train.name=mlp"]),
+        "MLP": load_config(mlp_config, [*base, *mlp_overrides, "train.name=mlp", *quiet]),
         "trajectory-only": load_config(
-            config, [*base, *bevtraj_overrides, "train.name=trajectory_only", "model.use_bev=false"]
+            config,
+            [*base, *bevtraj_overrides, "train.name=trajectory_only", "model.use_bev=false", *quiet],
         ),
         "BEVTraj": load_config(
             config,
@@ -169,18 +176,24 @@ def run_comparison(
             ensure(split)
     clock.lap("world generation")
 
-    seg = pretrain_sensor_encoder(cfg_bev, sensor_ckpt, pretrain, progress)
-    clock.lap("sensor pre-training")
-
-    runs: dict[str, Any] = {}
-    for label, cfg in configs.items():
-        print(f"\n== training {label} ({cfg.train.max_steps} steps of {cfg.data.batch_size}) ==", flush=True)
-        runs[label] = fit(cfg)
-        clock.lap(f"training {label}")
+    without_sensors = [(k, v) for k, v in configs.items() if not v.uses_sensors]
+    with_sensors = [(k, v) for k, v in configs.items() if v.uses_sensors]
+    runs: dict[str, RunSummary] = {}
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        lane = pool.submit(train_runs, without_sensors) if parallel else None
+        if lane is None:
+            runs.update(train_runs(without_sensors))
+        seg = pretrain_sensor_encoder(cfg_bev, sensor_ckpt, pretrain, progress)
+        clock.lap("sensor pre-training")
+        runs.update(train_runs(with_sensors))
+        if lane is not None:
+            runs.update(lane.result())
+    runs = {label: runs[label] for label in configs}
+    clock.lap("training (" + ", ".join(f"{k} {r.seconds:.0f} s" for k, r in runs.items()) + ")")
 
     predictors: dict[str, Any] = {"constant velocity": ConstantVelocity(), "CTRV": CTRV()}
     for label, result in runs.items():
-        ckpt = result.last_checkpoint or result.best_checkpoint
+        ckpt = result.last_checkpoint
         if ckpt is None:
             raise CheckpointError(f"training {label} wrote no checkpoint under {result.run_dir}")
         predictors[label] = CheckpointPredictor(ckpt)
@@ -201,6 +214,13 @@ def run_comparison(
 
     curves = _learning_curves(runs, out, scores)
     pngs = _plots(predictors, source, data.val_split, out / "plots", plots, cfg_bev)
+    if plots > 0:  # the pictures that explain the method, on the first val scene
+        from bevtraj.viz.explain import explain_scene
+
+        scene = source.load_scene(source.scene_names(data.val_split)[0])
+        steps = runs["BEVTraj"].global_step
+        label = f"tiny BEVTraj after {steps} steps"
+        pngs += explain_scene(predictors["BEVTraj"], scene, out / "plots", label, prefix="explain")
     clock.lap("plots")
 
     budgets = {
@@ -223,6 +243,36 @@ def run_comparison(
     (out / "results.json").write_text(json.dumps(payload, indent=2) + "\n")
     print(f"\nwrote {out / 'results.md'}, {out / 'results.json'} and {len(pngs)} PNGs in {out / 'plots'}")
     return payload
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """What the demo keeps of a training run (picklable: it crosses from the second process)."""
+
+    run_dir: Path
+    last_checkpoint: Path | None
+    global_step: int
+    seconds: float
+
+
+def train_runs(items: Sequence[tuple[str, Any]]) -> dict[str, RunSummary]:
+    """Train ``(label, ExperimentConfig)`` one after another on one thread; also runs in a spawned
+    process beside the sensor lane."""
+    import torch
+
+    from bevtraj.train.trainer import fit
+
+    torch.set_num_threads(1)
+    done = {}
+    for label, cfg in items:
+        print(f"\n== training {label} ({cfg.train.max_steps} steps of {cfg.data.batch_size}) ==", flush=True)
+        start = time.monotonic()
+        result = fit(cfg)
+        seconds = time.monotonic() - start
+        last = result.last_checkpoint or result.best_checkpoint
+        done[label] = RunSummary(Path(result.run_dir), last, int(result.global_step), seconds)
+        print(f"== {label}: {result.global_step} steps in {seconds:.0f} s ==", flush=True)
+    return done
 
 
 def pretrain_sensor_encoder(cfg: Any, path: Path, plan: PretrainPlan, progress: bool) -> dict[str, float]:

@@ -127,6 +127,7 @@ def run_scene(args: argparse.Namespace) -> int:
     from bevtraj.data.schema import DataError
     from bevtraj.eval.multiworld import WorldAssemblyConfig
     from bevtraj.train.predictor import source_for
+    from bevtraj.viz.explain import default_time
     from bevtraj.viz.worlds import plot_worlds
 
     predictor = _predictor(args)
@@ -153,20 +154,3 @@ def run_scene(args: argparse.Namespace) -> int:
     )
     print(f"wrote {picture.path} ({name} at step {t}: {batch.batch_size} agents, {args.worlds} worlds)")
     return 0
-
-
-def default_time(scene: Any, predictor: Any) -> int:
-    """The first step with a full history and the inputs the checkpoint needs (sensors or labels),
-    else the middle of the steps with a full history."""
-    from bevtraj.conventions import CURRENT_INDEX
-
-    needs: Any = None
-    if predictor.uses_sensors:
-        needs = scene.sensors
-    elif predictor.uses_bev and predictor.config.sensor.mode == "labels":
-        needs = scene.bev_labels
-    if needs is not None:
-        usable = sorted(t for t in needs if t >= CURRENT_INDEX)
-        if usable:
-            return int(usable[0])
-    return CURRENT_INDEX + max(0, scene.num_steps - 1 - CURRENT_INDEX) // 2

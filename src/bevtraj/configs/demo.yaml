@@ -2,7 +2,8 @@
 # steps (never a wall-clock budget: the same seed gives the same table on any machine).
 # The demo trains this twice, BEVTraj (LiDAR + cameras; the sensor encoder pre-trained on map
 # segmentation and kept fixed) and the trajectory-only variant (model.use_bev=false), with the same
-# recipe, plus the plain MLP of mlp.yaml; about 15 minutes on two CPU cores in all.
+# recipe, plus the plain MLP of mlp.yaml; about 15 minutes on two CPU cores in all (the runs without
+# sensors train in a second process beside the sensor lane, one thread each).
 extends: tiny
 data:
   root: demo_out/world
@@ -19,10 +20,10 @@ optim:
   lr: 1.0e-3
   final_lr: 5.0e-5
   warmup_steps: 30
-  schedule_steps: 600
+  schedule_steps: 500
 train:
   max_epochs: -1
-  max_steps: 600
+  max_steps: 500
   val_every_n_steps: 100
   num_sanity_val_steps: 0
   log_every_n_steps: 10

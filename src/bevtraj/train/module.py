@@ -43,8 +43,9 @@ class BEVTrajModule(pl.LightningModule):
         config: The resolved experiment configuration (plain dict), stored in every checkpoint.
         freeze_sensor: Keep ``model.sensor_encoder`` fixed and cache its BEV per frame.
         sensor_cache_frames: Capacity of that cache.
-        diagnostics_every: Log the per-term gradient norms every this many steps (0: never); the
-            cheap diagnostics (mode agreement, sigmas, mode entropy) are logged every step.
+        diagnostics_every: Log the per-term gradient norms at the first logged step after every this
+            many steps (0: never); the cheap diagnostics (mode agreement, sigmas, mode entropy) at
+            every logged step (``train.log_every_n_steps``).
     """
 
     def __init__(
@@ -67,6 +68,7 @@ class BEVTrajModule(pl.LightningModule):
         self.config = dict(config or {})
         self.schedule: WarmupCosine | None = None
         self.diagnostics_every = diagnostics_every
+        self._last_gradient_norms: int | None = None  # step of the last per-term gradient norms
         self.bev_cache: FrozenBEVCache | None = None
         self._frozen: nn.Module | None = None
         if freeze_sensor:
@@ -126,14 +128,20 @@ class BEVTrajModule(pl.LightningModule):
         total = losses["total"]
         if not torch.isfinite(total):
             raise FloatingPointError(f"training loss is {total.item()} at step {self.global_step}")
-        b = batch.batch_size
-        self.log("train/loss", total, prog_bar=True, batch_size=b)
-        for name, value in losses.items():
-            if name != "total":
-                self.log(f"train/{name}", value.detach(), batch_size=b)
-        self.log("train/lr", self.trainer.optimizers[0].param_groups[0]["lr"], batch_size=b)
-        self._log_diagnostics(pred, batch, losses)
+        if self._logs_this_step():  # Lightning writes step metrics only then: skip the cost otherwise
+            b = batch.batch_size
+            self.log("train/loss", total, prog_bar=True, batch_size=b)
+            for name, value in losses.items():
+                if name != "total":
+                    self.log(f"train/{name}", value.detach(), batch_size=b)
+            self.log("train/lr", self.trainer.optimizers[0].param_groups[0]["lr"], batch_size=b)
+            self._log_diagnostics(pred, batch, losses)
         return total
+
+    def _logs_this_step(self) -> bool:
+        """Whether the logger records this training step (every ``train.log_every_n_steps``)."""
+        connector = getattr(self.trainer, "_logger_connector", None)
+        return bool(getattr(connector, "should_update_logs", True))
 
     def _log_diagnostics(self, pred: Prediction, batch: Batch, losses: dict[str, torch.Tensor]) -> None:
         b = batch.batch_size
@@ -142,8 +150,9 @@ class BEVTrajModule(pl.LightningModule):
         for name, value in cheap.items():
             if math.isfinite(value):
                 self.log(f"diag/{name}", value, batch_size=b)
-        every = self.diagnostics_every
-        if every > 0 and self.global_step % every == 0:
+        every, step, last = self.diagnostics_every, int(self.global_step), self._last_gradient_norms
+        if every > 0 and (last is None or step - last >= every):
+            self._last_gradient_norms = step
             norms = loss_gradient_norms(losses, self.model.parameters())
             for name, value in norms.items():
                 self.log(f"diag/grad_{name}", value, batch_size=b)

@@ -1,0 +1,42 @@
+"""``bevtraj demo`` end to end at a toy budget: every model trained by steps, scored, drawn."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from bevtraj.commands.demo import PretrainPlan, run_comparison
+
+TOY: tuple[str, ...] = (
+    "data.options.num_scenes={train: 2, val: 1, test: 0}",
+    "data.options.workers=1",
+    "data.max_val_samples=8",
+    "train.val_every_n_steps=2",
+)
+
+
+def test_demo_trains_every_model_for_its_steps_and_writes_the_report(tmp_path: Path) -> None:
+    steps = ("train.max_steps=2", "optim.schedule_steps=2", "optim.warmup_steps=1")
+    payload = run_comparison(
+        tmp_path,
+        overrides=TOY,
+        plots=2,
+        progress=False,
+        pretrain=PretrainPlan(epochs=1),
+        bevtraj_overrides=steps,
+        mlp_overrides=("train.max_steps=3", "optim.schedule_steps=3", "optim.warmup_steps=1"),
+    )
+    scores = payload["scores"]
+    assert list(scores) == ["constant velocity", "CTRV", "MLP", "trajectory-only", "BEVTraj"]
+    assert {b["steps"] for k, b in payload["budgets"].items() if k != "MLP"} == {2}
+    assert payload["budgets"]["MLP"]["steps"] == 3
+    for row in scores.values():
+        assert row["num_scored"] > 0 and 0.0 <= row["MissRate"] <= 1.0 and row["minFDE1"] >= row["minFDE10"]
+    written = json.loads((tmp_path / "results.json").read_text())
+    assert written["scores"] == scores
+    report = (tmp_path / "results.md").read_text()
+    assert "| BEVTraj |" in report and "BEVTraj / constant velocity" in report
+    names = {Path(p).name for p in payload["plots"]}
+    assert {"explain_window.png", "explain_worlds.png", "explain_channels.png"} <= names
+    assert all(Path(p).stat().st_size > 10_000 for p in payload["plots"])
+    assert (tmp_path / "learning_curves.png").is_file()
