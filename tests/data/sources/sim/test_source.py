@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -65,3 +67,34 @@ def test_windows_have_full_past_and_future_near_the_ego(source, tiny_config) -> 
         assert np.linalg.norm(gap) < tiny_config.bev_range_m * np.sqrt(2)
         moved = np.linalg.norm(scene.positions[w.target_index, hi] - scene.positions[w.target_index, lo])
         assert moved >= tiny_config.min_target_displacement_m
+
+
+def test_decoded_frames_are_shared_by_loads_bounded_and_fresh_after_a_rewrite(
+    source, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from bevtraj.data.sources.sim import cache
+
+    monkeypatch.setattr(cache, "_decoded", type(cache._decoded)())
+    reads: list[int] = []
+    original = cache._LazySensors._read
+
+    def counted(self: cache._LazySensors, t: int):  # type: ignore[no-untyped-def]
+        reads.append(t)
+        return original(self, t)
+
+    monkeypatch.setattr(cache._LazySensors, "_read", counted)
+    first, second = source.load_scene("sim-train-00000"), source.load_scene("sim-train-00000")
+    steps = list(first.sensors)
+    assert first.sensors[steps[0]] is second.sensors[steps[0]] and reads == [steps[0]]  # decoded once
+    monkeypatch.setattr(cache, "DECODED_FRAMES", 1)
+    other = source.load_scene("sim-train-00001")
+    other.sensors[steps[0]]
+    assert len(cache._decoded) == 1  # the LRU bound holds
+    first.sensors[steps[0]]
+    assert reads == [steps[0], steps[0], steps[0]]  # evicted, so decoded again
+    path = first.sensors.path  # type: ignore[attr-defined]
+    stat = path.stat()
+    os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns + 1_000_000))  # the shard was rewritten
+    rewritten = source.load_scene("sim-train-00000")
+    rewritten.sensors[steps[0]]
+    assert len(reads) == 4  # a new file version is never served from the old decode

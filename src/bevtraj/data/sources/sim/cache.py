@@ -11,9 +11,10 @@ from __future__ import annotations
 import json
 import os
 import zipfile
+from collections import OrderedDict
 from collections.abc import Iterator, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 
@@ -61,21 +62,24 @@ def encode_scene(scene: Scene, index: int) -> dict[str, np.ndarray]:
     return out
 
 
-class _LazySensors(Mapping[int, SensorFrame]):
-    """Sensor frames read from a shard on first access, then kept with the scene.
+DECODED_FRAMES: Final = 2048
+"""Decoded sensor frames kept per process (LRU; about 270 kB each at the demo preset)."""
 
-    Several windows share a sensor frame, so decoding it once per scene (not once per window) is
-    what makes loading fast. Pickling (DataLoader workers) carries only the path and keys.
+_decoded: OrderedDict[tuple[str, int, str, int], SensorFrame] = OrderedDict()
+
+
+class _LazySensors(Mapping[int, SensorFrame]):
+    """Sensor frames read from a shard on first access, then kept in a per-process LRU.
+
+    Several windows share a sensor frame, and pre-training, training and scoring read the same
+    frames, so decoding each frame once per process (not once per window or per dataset) is what
+    makes loading fast. Frames are keyed by shard path, its modification time, scene and step, so a
+    regenerated shard is read again. Pickling (DataLoader workers) carries only the path and keys.
     """
 
     def __init__(self, path: Path, prefix: str, steps: tuple[int, ...], cams: dict[str, np.ndarray] | None):
         self.path, self.prefix, self.steps, self.cams = path, prefix, steps, cams
-        self._frames: dict[int, SensorFrame] = {}
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        state["_frames"] = {}
-        return state
+        self._key = (str(path), path.stat().st_mtime_ns, prefix)
 
     def __contains__(self, t: object) -> bool:
         return t in self.steps
@@ -87,9 +91,14 @@ class _LazySensors(Mapping[int, SensorFrame]):
         return frozenset((LIDAR, CAMERAS) if self.cams is not None else (LIDAR,))
 
     def __getitem__(self, t: int) -> SensorFrame:
-        frame = self._frames.get(t)
+        key = (*self._key, t)
+        frame = _decoded.get(key)
         if frame is None:
-            frame = self._frames[t] = self._read(t)
+            frame = _decoded[key] = self._read(t)
+            while len(_decoded) > DECODED_FRAMES:
+                _decoded.popitem(last=False)
+        else:
+            _decoded.move_to_end(key)
         return frame
 
     def _read(self, t: int) -> SensorFrame:
