@@ -20,7 +20,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from bevtraj.baselines import CTRV, ConstantVelocity
+from bevtraj.baselines import CTRV, ConstantVelocity, LaneFollowing
 from bevtraj.checks import check_output_file, device, int_at_least
 from bevtraj.data.sources.base import make_source, parse_source_options, source_names
 from bevtraj.errors import InputError
@@ -58,6 +58,7 @@ def check_architecture(predictor: Predictor, expected: str, path: Path) -> None:
 PREDICTORS: dict[str, PredictorFactory] = {
     "cv": lambda args: ConstantVelocity(),
     "ctrv": lambda args: CTRV(),
+    "lane_following": lambda args: LaneFollowing(),
     "checkpoint": _checkpoint_predictor,
     "mlp": _mlp_predictor,
 }
@@ -198,6 +199,9 @@ def run(args: argparse.Namespace) -> int:
                 progress=not args.no_progress,
             ),
         )
+    stats = getattr(predictor, "stats", None)
+    if stats:
+        results["predictor_stats"] = dict(sorted(stats.items()))
     results = {
         "source": args.source,
         "root": None if args.root is None else str(args.root),
@@ -252,6 +256,10 @@ def format_results(results: dict[str, Any]) -> str:
     if skipped:
         counts.append(f"{skipped} unreadable scene(s) skipped (see the warning)")
     lines = [head + ", ".join(counts)]
+    if results.get("predictor_stats"):
+        lines.append(
+            "predictor: " + ", ".join(f"{n} {what}" for what, n in results["predictor_stats"].items())
+        )
     lines += _table(results["protocols"])
     for name, part in results.get("slices", {}).items():
         sizes = [f"{part[k]} {k[4:].replace('_', ' ')}" for k in ("num_scored", "num_frames") if k in part]

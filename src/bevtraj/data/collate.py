@@ -13,13 +13,29 @@ from bevtraj.conventions import AgentType
 from bevtraj.data.schema import Batch, DataError, NDArray, Sample
 
 # Optional per-sample arrays that are stacked as they are (all samples or none).
-_OPTIONAL_STACKED = ("images", "intrinsics", "cam_to_ego", "camera_valid", "bev_labels")
+_OPTIONAL_STACKED = (
+    "images",
+    "intrinsics",
+    "cam_to_ego",
+    "camera_valid",
+    "bev_labels",
+    "map_polylines",
+    "map_points_valid",
+    "map_types",
+    "map_mask",
+    "map_successors",
+)
 _OPTIONAL_DTYPES: dict[str, torch.dtype] = {
     "images": torch.uint8,
     "intrinsics": torch.float32,
     "cam_to_ego": torch.float32,
     "camera_valid": torch.bool,
     "bev_labels": torch.uint8,
+    "map_polylines": torch.float32,
+    "map_points_valid": torch.bool,
+    "map_types": torch.int64,
+    "map_mask": torch.bool,
+    "map_successors": torch.int64,
 }
 
 
@@ -27,8 +43,9 @@ def collate_samples(samples: Sequence[Sample]) -> Batch:
     """Stack samples into a batch.
 
     Agent slots are padded to the largest N of the batch (padding masked, type OTHER); LiDAR is
-    zero-padded to the largest P with ``lidar_mask``; images, calibration, camera validity and BEV
-    labels are stacked when every sample has them and are None when no sample has them.
+    zero-padded to the largest P with ``lidar_mask``; images, calibration, camera validity, BEV
+    labels and the vector-map crop (``map_*``, fixed sizes) are stacked when every sample has them
+    and are None when no sample has them.
 
     Args:
         samples: B >= 1 samples.

@@ -11,9 +11,11 @@ from torch.utils.data import Dataset
 
 from bevtraj.conventions import MAX_AGENTS
 from bevtraj.data.inputs import INPUTS, describe, inputs_at, keep_sensor_inputs
+from bevtraj.data.map_crop import VectorMapConfig
 from bevtraj.data.schema import DataError, Sample, Scene, Window
 from bevtraj.data.sources.base import Source
 from bevtraj.data.targets import ego_windows
+from bevtraj.data.vector_map import scene_map_of
 from bevtraj.data.windows import make_sample
 from bevtraj.progress import progress as progress_bar
 
@@ -39,6 +41,9 @@ class WindowDataset(Dataset[Sample]):
             then carry only the sensor inputs named here.
         ego_targets: Also predict the ego at every frame of the source's windows where it has a
             full future (:func:`bevtraj.data.targets.ego_windows`).
+        vector_map: Attach each window's vector-map crop (``Sample.map_*``) as this config says;
+            None (the default) attaches none. A scene whose map cannot be built (none stored, a
+            map file missing) is skipped like a scene with bad data.
 
     Raises:
         DataError: No scene of the split could be read, or no window offers the required inputs.
@@ -55,6 +60,7 @@ class WindowDataset(Dataset[Sample]):
         progress: bool = False,
         require: Collection[str] = (),
         ego_targets: bool = False,
+        vector_map: VectorMapConfig | None = None,
     ) -> None:
         if cache_size < 1:
             raise ValueError(f"cache_size must be >= 1, got {cache_size}")
@@ -67,6 +73,7 @@ class WindowDataset(Dataset[Sample]):
         self.sensors = sensors
         self.cache_size = cache_size
         self.require = frozenset(require)
+        self.vector_map = vector_map
         self._cache: OrderedDict[str, Scene] = OrderedDict()
         self.windows: list[Window] = []
         self.skipped: list[str] = []
@@ -77,6 +84,8 @@ class WindowDataset(Dataset[Sample]):
         for name in bar:
             try:
                 scene = self._load(name)
+                if vector_map is not None and scene_map_of(scene) is None:
+                    raise DataError(f"scene {name!r}: no vector map ({source.name} scenes carry none here)")
                 windows = source.windows(scene, split)
                 if ego_targets:
                     windows = windows + ego_windows(scene, windows)
@@ -134,7 +143,8 @@ class WindowDataset(Dataset[Sample]):
 
     def __getitem__(self, index: int) -> Sample:
         window = self.windows[index]
-        sample = make_sample(self._load(window.scene), window, self.max_agents, sensors=self.sensors)
+        scene = self._load(window.scene)
+        sample = make_sample(scene, window, self.max_agents, sensors=self.sensors, vector_map=self.vector_map)
         return keep_sensor_inputs(sample, self.require) if self.require else sample
 
     def _load(self, name: str) -> Scene:

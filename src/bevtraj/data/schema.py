@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -23,6 +23,9 @@ from bevtraj.conventions import (
     AgentType,
 )
 from bevtraj.errors import InputError
+
+if TYPE_CHECKING:
+    from bevtraj.data.vector_map import LazySceneMap, SceneMap
 
 NDArray = npt.NDArray[Any]
 
@@ -103,6 +106,8 @@ class Scene:
         bev_labels: Scene step -> (len(BEVClass), H, W) uint8 semantic raster in that step's ego frame.
         lanes: Vector lane centrelines (world frame, each (L, 2)); map-based baselines only.
         tags: Scenario tags (``SCENE_TAGS``).
+        vector_map: The scene's vector map (world frame: polylines, types, lane graph), possibly
+            built on first use (:mod:`bevtraj.data.vector_map`), or None; map-based baselines only.
     """
 
     name: str
@@ -120,6 +125,7 @@ class Scene:
     bev_labels: Mapping[int, NDArray] = field(default_factory=dict)
     lanes: tuple[NDArray, ...] = ()
     tags: frozenset[str] = frozenset()
+    vector_map: SceneMap | LazySceneMap | None = None
 
     def __post_init__(self) -> None:
         a, t = len(self.agent_ids), len(self.timestamps)
@@ -205,6 +211,13 @@ class Sample:
         camera_valid: (V,) bool, or None.
         bev_labels: (C, H, W) uint8 semantic raster in the ego frame, or None.
         tags: Scenario tags.
+        map_polylines: (M, P, 2) float32 target-frame x, y of the vector map's polyline pieces
+            (ego-centred crop, :mod:`bevtraj.data.map_crop`), or None when no map was asked for.
+        map_points_valid: (M, P) bool, or None.
+        map_types: (M,) int64 ``MapType`` (OTHER for padding), or None.
+        map_mask: (M,) bool, True for a real polyline, or None.
+        map_successors: (M, S) int64 slots of the pieces continuing each lane piece (-1 = none),
+            or None.
     """
 
     sample_id: str
@@ -229,6 +242,11 @@ class Sample:
     camera_valid: NDArray | None = None
     bev_labels: NDArray | None = None
     tags: frozenset[str] = frozenset()
+    map_polylines: NDArray | None = None
+    map_points_valid: NDArray | None = None
+    map_types: NDArray | None = None
+    map_mask: NDArray | None = None
+    map_successors: NDArray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.agent_ids)
@@ -276,6 +294,11 @@ class Batch:
         camera_valid: (B, V) bool, or None.
         bev_labels: (B, C, H, W) uint8, or None.
         bev_features: (B, C, H, W) float32 precomputed BEV features, or None.
+        map_polylines: (B, M, P, 2) float32, or None (and so are the other ``map_*`` fields).
+        map_points_valid: (B, M, P) bool, or None.
+        map_types: (B, M) int64, or None.
+        map_mask: (B, M) bool, or None.
+        map_successors: (B, M, S) int64 (-1 = none), or None.
         sample_ids, scenes, target_ids, time_indices, tags: per-sample metadata lists.
     """
 
@@ -297,6 +320,11 @@ class Batch:
     camera_valid: torch.Tensor | None = None
     bev_labels: torch.Tensor | None = None
     bev_features: torch.Tensor | None = None
+    map_polylines: torch.Tensor | None = None
+    map_points_valid: torch.Tensor | None = None
+    map_types: torch.Tensor | None = None
+    map_mask: torch.Tensor | None = None
+    map_successors: torch.Tensor | None = None
     sample_ids: list[str] = field(default_factory=list)
     scenes: list[str] = field(default_factory=list)
     target_ids: list[str] = field(default_factory=list)

@@ -24,7 +24,9 @@ from bevtraj.conventions import (
     AgentFeature,
     AgentType,
 )
+from bevtraj.data.map_crop import VectorMapConfig, crop_vector_map
 from bevtraj.data.schema import DataError, NDArray, Sample, Scene, SensorFrame, Window
+from bevtraj.data.vector_map import scene_map_of
 from bevtraj.geometry import SE2
 
 F = AgentFeature
@@ -42,6 +44,7 @@ def make_sample(
     max_agents: int = MAX_AGENTS,
     sensors: bool = True,
     labels: bool = True,
+    vector_map: VectorMapConfig | None = None,
 ) -> Sample:
     """Build the :class:`Sample` of one window.
 
@@ -51,13 +54,16 @@ def make_sample(
         max_agents: N, the number of agent slots (>= 1).
         sensors: Attach LiDAR and camera inputs when the scene has a sensor frame at "now".
         labels: Attach the BEV label raster when the scene has one at "now".
+        vector_map: Attach the ``map_*`` tensors, cut from the scene's vector map as this config
+            says (:mod:`bevtraj.data.map_crop`); None (the default) attaches no map.
 
     Returns:
         The sample; every trajectory is in the target frame (see :class:`Sample` for shapes).
 
     Raises:
         DataError: The window is outside the scene, the target is invalid at "now", the ego is
-            invalid at "now", or the sensor frame is malformed.
+            invalid at "now", the sensor frame is malformed, or a vector map is asked for and the
+            scene has none.
     """
     where = f"scene {scene.name!r} window (t={window.time_index}, target={window.target_index})"
     if max_agents < 1:
@@ -169,6 +175,12 @@ def make_sample(
         _attach_sensors(sample, scene.sensors[t], where)
     if labels and t in scene.bev_labels:
         sample.bev_labels = np.asarray(scene.bev_labels[t], dtype=np.uint8)
+    if vector_map is not None:
+        scene_map = scene_map_of(scene)
+        if scene_map is None:
+            raise DataError(f"{where}: a vector map was asked for but {scene.source} scenes carry none")
+        for name, value in crop_vector_map(scene_map, ego_world, target_world, vector_map).items():
+            setattr(sample, name, value)
     return sample
 
 

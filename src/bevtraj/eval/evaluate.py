@@ -66,7 +66,8 @@ def evaluate(
     Args:
         predictor: Anything with ``predict(batch) -> Prediction``; sensors are loaded unless it
             has ``uses_sensors = False``, and windows without the inputs named in its optional
-            ``sensor_inputs`` (e.g. ``{"lidar"}``) are selected out.
+            ``sensor_inputs`` (e.g. ``{"lidar"}``) are selected out; its optional ``vector_map``
+            (a :class:`~bevtraj.data.map_crop.VectorMapConfig`) puts the map crop in the batches.
         source: The dataset adapter.
         split: Split name.
         protocols: Any of ``paper``, ``nuscenes``, ``av2``.
@@ -102,6 +103,7 @@ def evaluate(
         progress=progress,
         require=require,
         ego_targets=ego_targets,
+        vector_map=getattr(predictor, "vector_map", None),
     )
     if len(dataset) == 0:
         raise DataError(f"{source.name}/{split}: no prediction windows to evaluate")

@@ -172,7 +172,8 @@ def predict_frames(
     """Predict every actor of every frame of ``split`` once per view.
 
     Args:
-        predictor: ``predict(batch) -> Prediction`` (sensors loaded unless ``uses_sensors`` is False).
+        predictor: ``predict(batch) -> Prediction`` (sensors loaded unless ``uses_sensors`` is False;
+            the map crop its optional ``vector_map`` config names is attached).
         source: The dataset adapter.
         split: Split name.
         views: View name -> scene transform (e.g. ``{"gt_hist": lambda s: s}``).
@@ -225,13 +226,14 @@ def _predict_scene(
 ) -> list[FramePrediction]:
     """The frames of one (viewed) scene: every actor's window, predicted in batches."""
     jobs = [(t, int(row)) for t in truths for row in sel.actors(scene, t)]
+    maps = getattr(predictor, "vector_map", None)  # a map-based predictor's crop (None: no map)
     trajs: list[NDArray] = []
     probs: list[NDArray] = []
     poses: list[NDArray] = []
     with torch.no_grad():
         for i in range(0, len(jobs), batch_size):
             samples = [
-                make_sample(scene, Window(scene.name, t, row), max_agents, sensors=sensors)
+                make_sample(scene, Window(scene.name, t, row), max_agents, sensors=sensors, vector_map=maps)
                 for t, row in jobs[i : i + batch_size]
             ]
             batch = collate_samples(samples)

@@ -22,6 +22,9 @@ through its own ego pose, as float32 (P, 5) x, y, z, intensity, time lag (s).
 
 Tags: from the scene description (:func:`bevtraj.data.tags.description_tags`), as the paper slices
 the validation set (rain, night, construction, heavy_traffic).
+
+Vector map (``Scene.vector_map``, built only when asked for): the devkit's map expansion of the
+scene's location (:mod:`bevtraj.data.sources.nuscenes_map`); without it, a clear error.
 """
 
 from __future__ import annotations
@@ -40,8 +43,10 @@ from bevtraj.data.resample import interpolate_keyframes
 from bevtraj.data.schema import CameraFrame, DataError, NDArray, Scene, SensorFrame, Window
 from bevtraj.data.sources.av2_io import quat_to_matrix
 from bevtraj.data.sources.base import Source, register_source
+from bevtraj.data.sources.nuscenes_map import nuscenes_scene_map
 from bevtraj.data.sources.options import as_bool, as_choice, as_float, as_int
 from bevtraj.data.tags import description_tags
+from bevtraj.data.vector_map import LazySceneMap
 
 log = logging.getLogger(__name__)
 
@@ -220,6 +225,8 @@ class NuScenesSource(Source):
         dense = interpolate_keyframes(times, pos, yaw, valid, factor=KEYFRAME_STRIDE)
         sizes = np.array([np.median(size[i][valid[i]], axis=0) for i in range(a)])
         keyframe_steps = {j * KEYFRAME_STRIDE: s for j, s in enumerate(samples)}
+        log_token = self._scenes[name].get("log_token")
+        location = nusc.get("log", log_token).get("location") if log_token else None
         return Scene(
             name=name,
             source=self.name,
@@ -234,6 +241,9 @@ class NuScenesSource(Source):
             keyframe=dense.keyframe,
             sensors=_SensorFrames(self, keyframe_steps),
             tags=description_tags(self._scenes[name].get("description", "")),
+            vector_map=None
+            if location is None
+            else LazySceneMap(nuscenes_scene_map, self.root, str(location)),
         )
 
     def windows(self, scene: Scene, split: str) -> list[Window]:

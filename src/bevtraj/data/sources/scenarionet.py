@@ -14,6 +14,8 @@ The ego is the ``sdc_id`` track. This converter's ego box has length
 and width swapped (1.73 x 4.08 m); it is swapped back. Velocities are not read: windows recompute
 them by backward differences. Tags come from the metadata where it has them
 (:func:`bevtraj.data.tags.metadata_tags`). Trajectory-only: no BEV extent (no occupancy protocol).
+The scenario's ``map_features`` become ``Scene.vector_map``, parsed only when a map is asked for
+(:mod:`bevtraj.data.sources.scenarionet_map`).
 """
 
 from __future__ import annotations
@@ -31,8 +33,10 @@ from bevtraj.data.safe_pickle import load_pickle
 from bevtraj.data.schema import DataError, NDArray, Scene, Window
 from bevtraj.data.sources.base import Source, register_source
 from bevtraj.data.sources.options import as_agent_types, as_bool, as_float, as_int
+from bevtraj.data.sources.scenarionet_map import parse_map_features
 from bevtraj.data.tags import metadata_tags
 from bevtraj.data.targets import select_windows
+from bevtraj.data.vector_map import LazySceneMap
 
 NUSCENES_MINI_VAL: tuple[str, ...] = ("scene-0103", "scene-0916")
 NUSCENES_MINI_TRAIN: tuple[str, ...] = (
@@ -216,6 +220,9 @@ def parse_scenario(data: Any, path: Path, name: str | None = None) -> Scene:
             ego_index=ego,
             keyframe=keyframe,
             tags=metadata_tags(meta),
+            vector_map=None
+            if data.get("map_features") is None
+            else LazySceneMap(parse_map_features, data["map_features"], str(path)),
         )
     except DataError as err:
         raise DataError(f"{path}: {err}") from None

@@ -21,6 +21,7 @@ from bevtraj.conventions import DT
 from bevtraj.data.inputs import CAMERAS, LIDAR
 from bevtraj.data.schema import CameraFrame, DataError, Scene, SensorFrame
 from bevtraj.data.sources.sim.config import WorldConfig
+from bevtraj.data.vector_map import LazySceneMap, lanes_map
 
 
 def encode_scene(scene: Scene, index: int) -> dict[str, np.ndarray]:
@@ -152,6 +153,7 @@ def decode_scene(path: Path, z: Any, index: int) -> Scene:
             bev_labels={t: bev[k] for k, t in enumerate(bev_steps)},
             lanes=lanes,
             tags=frozenset(str(t) for t in z[p + "tags"]),
+            vector_map=LazySceneMap(lanes_map, lanes, f"sim cache {path} scene s{index}"),
         )
     except KeyError as err:
         raise DataError(f"sim cache {path}: scene s{index} is incomplete ({err})") from err

@@ -22,6 +22,7 @@ from bevtraj.data.sources.sim.roads import RoadNetwork, build_network
 from bevtraj.data.sources.sim.scenery import Boxes, Scenery, build_scenery
 from bevtraj.data.sources.sim.traffic import Tracks, simulate
 from bevtraj.data.sources.sim.validate import traffic_problems
+from bevtraj.data.vector_map import LazySceneMap, lanes_map
 from bevtraj.geometry import SE2
 
 _AGENT_MATERIAL = {
@@ -135,6 +136,7 @@ class World:
             "ego" if i == tr.ego else f"{'vpc'[min(int(k), 2)]}{i:03d}" for i, k in enumerate(tr.types)
         )
         positions = np.where(tr.valid[..., None], tr.positions, 0.0)
+        lanes = tuple(ln.xy.astype(np.float64) for ln in self.network.lanes)
         return Scene(
             name=name,
             source="sim",
@@ -149,8 +151,9 @@ class World:
             keyframe=np.ones(self.config.num_steps, dtype=bool),
             sensors=frames,
             bev_labels={t: self.bev_label(t) for t in steps},
-            lanes=tuple(ln.xy.astype(np.float64) for ln in self.network.lanes),
+            lanes=lanes,
             tags=self.tags,
+            vector_map=LazySceneMap(lanes_map, lanes, f"sim scene {name}"),
         )
 
 
