@@ -74,7 +74,9 @@ def map_from_devkit(nusc_map: Any, where: str) -> SceneMap:
         for record in getattr(nusc_map, layer, []):
             line = nusc_map.extract_line(record["line_token"])
             lines.append(
-                np.asarray(line.coords, dtype=np.float64).reshape(-1, 2) if not line.is_empty else []
+                np.asarray(line.coords, dtype=np.float64).reshape(-1, 2)
+                if not line.is_empty
+                else np.zeros((0, 2))
             )
             types.append(int(kind))
             successors.append([])
