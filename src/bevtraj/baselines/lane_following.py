@@ -158,7 +158,7 @@ class LaneFollowing:
                 best = sorted(routes, key=lambda r: -r[0])[: self.k]
                 weights = np.array([w for w, _ in best])
                 for j in range(self.k):
-                    mu[i, j] = best[min(j, len(best) - 1)][1]
+                    mu[i, j] = best[j if j < len(best) else 0][1]
                 probs[i, : len(best)] = weights / weights.sum()
             else:
                 mu[i] = cv[i][None]

@@ -51,10 +51,11 @@ class _Line:
 class StubMap:
     """The part of ``NuScenesMap``'s API the converter uses."""
 
-    lane = [{"token": "a"}, {"token": "b"}]
-    lane_connector = [{"token": "c"}]
-    lane_divider = [{"line_token": "l1"}, {"line_token": "l2"}]
-    road_divider = [{"line_token": "l3"}]
+    def __init__(self) -> None:
+        self.lane = [{"token": "a"}, {"token": "b"}]
+        self.lane_connector = [{"token": "c"}]
+        self.lane_divider = [{"line_token": "l1"}, {"line_token": "l2"}]
+        self.road_divider = [{"line_token": "l3"}]
 
     def discretize_lanes(self, tokens: list[str], resolution: float) -> dict[str, Any]:
         assert resolution == 1.0
