@@ -154,8 +154,9 @@ def test_needs_a_map_in_the_batch_and_is_registered() -> None:
 
 
 def test_evaluate_builds_the_windows_with_the_map() -> None:
-    from bevtraj.eval.evaluate import evaluate
     from tests.eval.test_evaluate import MemorySource
+
+    from bevtraj.eval.evaluate import evaluate
 
     scene = curved_scene()
     results = evaluate(
