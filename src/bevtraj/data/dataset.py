@@ -11,9 +11,11 @@ from torch.utils.data import Dataset
 
 from bevtraj.conventions import MAX_AGENTS
 from bevtraj.data.inputs import INPUTS, describe, inputs_at, keep_sensor_inputs
+from bevtraj.data.map_crop import VectorMapConfig
 from bevtraj.data.schema import DataError, Sample, Scene, Window
 from bevtraj.data.sources.base import Source
 from bevtraj.data.targets import ego_windows
+from bevtraj.data.vector_map import scene_map_of
 from bevtraj.data.windows import make_sample
 from bevtraj.progress import progress as progress_bar
 
@@ -41,6 +43,9 @@ class WindowDataset(Dataset[Sample]):
             full future (:func:`bevtraj.data.targets.ego_windows`).
         memoize: Keep every sample once built (per process): a small split is then built once,
             not once per epoch. Samples are never modified (collation copies), so this is safe.
+        vector_map: Attach each window's vector-map crop (``Sample.map_*``) as this config says;
+            None (the default) attaches none. A scene whose map cannot be built (none stored, a
+            map file missing) is skipped like a scene with bad data.
 
     Raises:
         DataError: No scene of the split could be read, or no window offers the required inputs.
@@ -58,6 +63,7 @@ class WindowDataset(Dataset[Sample]):
         require: Collection[str] = (),
         ego_targets: bool = False,
         memoize: bool = False,
+        vector_map: VectorMapConfig | None = None,
     ) -> None:
         if cache_size < 1:
             raise ValueError(f"cache_size must be >= 1, got {cache_size}")
@@ -70,6 +76,7 @@ class WindowDataset(Dataset[Sample]):
         self.sensors = sensors
         self.cache_size = cache_size
         self.require = frozenset(require)
+        self.vector_map = vector_map
         self._cache: OrderedDict[str, Scene] = OrderedDict()
         self._samples: dict[int, Sample] | None = {} if memoize else None
         self.windows: list[Window] = []
@@ -81,6 +88,8 @@ class WindowDataset(Dataset[Sample]):
         for name in bar:
             try:
                 scene = self._load(name)
+                if vector_map is not None and scene_map_of(scene) is None:
+                    raise DataError(f"scene {name!r}: no vector map ({source.name} scenes carry none here)")
                 windows = source.windows(scene, split)
                 if ego_targets:
                     windows = windows + ego_windows(scene, windows)
@@ -140,7 +149,8 @@ class WindowDataset(Dataset[Sample]):
         if self._samples is not None and index in self._samples:
             return self._samples[index]
         window = self.windows[index]
-        sample = make_sample(self._load(window.scene), window, self.max_agents, sensors=self.sensors)
+        scene = self._load(window.scene)
+        sample = make_sample(scene, window, self.max_agents, sensors=self.sensors, vector_map=self.vector_map)
         sample = keep_sensor_inputs(sample, self.require) if self.require else sample
         if self._samples is not None:
             self._samples[index] = sample
