@@ -27,6 +27,9 @@ def test_budgets_are_optimizer_steps_with_a_schedule_of_that_length(name: str) -
     )
     assert schedule.total_steps == budget.max_steps
     assert schedule.warmup_steps == round(budget.warmup_fraction * budget.max_steps)
+    effective = o.schedule(budget.steps_per_epoch)  # what training uses (step settings win)
+    assert effective.total_steps == budget.max_steps
+    assert effective.warmup_steps == round(budget.warmup_fraction * budget.max_steps)
     assert cfg.data.options["num_scenes"] == {
         "train": budget.train_scenes,
         "val": budget.val_scenes,

@@ -65,6 +65,9 @@ class Budget:
             f"train.seed={seed}",
             f"optim.schedule_epochs={self.epochs}",
             f"optim.warmup_epochs={self.warmup_fraction * self.epochs}",
+            # The step settings win over the epoch ones (the demo config sets them): size them too.
+            f"optim.schedule_steps={self.max_steps}",
+            f"optim.warmup_steps={round(self.warmup_fraction * self.max_steps)}",
         ]
 
     def describe(self) -> str:
