@@ -20,11 +20,11 @@ optim:
   lr: 1.0e-3
   final_lr: 5.0e-5
   warmup_steps: 30
-  schedule_steps: 500
+  schedule_steps: 450
 train:
   max_epochs: -1
-  max_steps: 500
-  val_every_n_steps: 100
+  max_steps: 450
+  val_every_n_steps: 150
   num_sanity_val_steps: 0
   log_every_n_steps: 10
   out_dir: demo_out/runs
