@@ -64,7 +64,10 @@ class ResumableSampler(DistributedSampler[int]):
         self._skip = count
 
     def __iter__(self) -> Iterator[int]:
-        indices = list(super().__iter__())
+        return self._resumed(list(super().__iter__()))
+
+    def _resumed(self, indices: list[int]) -> Iterator[int]:
+        """This rank's ``indices`` of the epoch from the position :meth:`skip_next` set (then reset)."""
         skip, self._skip = self._skip, 0
         return iter(indices[skip:])
 
@@ -111,9 +114,7 @@ class FrameGroupedSampler(ResumableSampler):
         per_rank = self.num_samples
         total = per_rank * self.num_replicas
         order = (order * (total // max(len(order), 1) + 1))[:total]  # pad (or cut) to equal shares
-        mine = order[self.rank * per_rank : (self.rank + 1) * per_rank]
-        skip, self._skip = self._skip, 0
-        return iter(mine[skip:])
+        return self._resumed(order[self.rank * per_rank : (self.rank + 1) * per_rank])
 
 
 def frame_groups(dataset: Dataset[Any]) -> list[int] | None:
