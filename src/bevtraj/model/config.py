@@ -298,7 +298,9 @@ def model_preset(name: str) -> ModelConfig:
     layers; the paper's training recipe (no recipe switch on). tiny: D = 64, K = 6, BEV 64 x 64
     (C = the label raster's channels), 1-2 layers each, 32 BDA tokens, and the recipe the CPU
     measurements support (benchmarks/recipe_ablation.py): ``normalize``, ``decoder.anchor="goal"``,
-    ``decoder.cumulative``, ``decoder.steps_per_token=5``, one Pre-Encoder layer pair.
+    ``decoder.cumulative``, ``decoder.steps_per_token=5``, one Pre-Encoder layer pair, and the loss
+    switches ``loss.mode_target="best"``, ``loss.goal_loss="smooth_l1"``, ``loss.kl_weight=30``
+    (``loss=paper`` in a config restores the paper's losses exactly).
     """
     if name == "paper":
         return resolve(ModelConfig(encoder=encoder_preset("paper")))
@@ -343,6 +345,9 @@ def model_preset(name: str) -> ModelConfig:
             normalize=True,
             encoder=enc,
             decoder=dec,
+            # Measured at the demo budget (docs/training.md): probabilities trained toward the best
+            # mode with 3x the weight, and a goal loss that does not let far goals swamp the rest.
+            loss=LossConfig(mode_target="best", goal_loss="smooth_l1", kl_weight=30.0),
         )
         return resolve(cfg)
     raise ValueError(f"unknown model preset {name!r} (expected 'paper' or 'tiny')")
