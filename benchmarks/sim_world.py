@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from bevtraj.conventions import DT, FUTURE_STEPS
-from bevtraj.data.sources.sim.config import WorldConfig
 from bevtraj.data.sources.sim.source import SimSource
+from bevtraj.sim.config import WorldConfig
 
 
 def _cv_fde(scene, window) -> tuple[float, str]:

@@ -38,7 +38,7 @@ from bevtraj.data.safe_pickle import load_pickle
 from bevtraj.data.schema import CameraFrame, Scene, SensorFrame
 from bevtraj.data.sources.base import make_source
 from bevtraj.data.sources.nuscenes import load_scaled_image, read_lidar_bin
-from bevtraj.data.sources.sim.lidar import LIDAR_MOUNT
+from bevtraj.sim.lidar import LIDAR_MOUNT
 
 ROOT = Path(__file__).resolve().parents[1]
 REAL = Path(os.environ.get("BEVTRAJ_REAL_DATA", ROOT.parent / "shared" / "data" / "real"))

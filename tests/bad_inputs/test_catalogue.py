@@ -407,7 +407,8 @@ def _forbid_work(monkeypatch: pytest.MonkeyPatch) -> None:
         "bevtraj.train.predictor": ("write_predictions",),
         "bevtraj.train.trainer": ("build_model", "build_datamodule", "build_trainer"),
         "bevtraj.train.pretrain": ("pretrain", "frame_loader"),
-        "bevtraj.data.sources.sim.world": ("build_world",),
+        "bevtraj.sim.world": ("build_world",),
+        "bevtraj.data.sources.sim.scene": ("build_world",),
     }
     for module, names in targets.items():
         for name in names:

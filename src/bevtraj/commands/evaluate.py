@@ -220,7 +220,7 @@ def run(args: argparse.Namespace) -> int:
 
 def tracking_model(items: list[str]) -> Any:
     """``--tracking-option KEY=VALUE`` items -> a TrackingErrorModel (None without items)."""
-    from bevtraj.data.sources.sim.tracking import TrackingErrorModel
+    from bevtraj.sim.tracking import TrackingErrorModel
 
     if not items:
         return None

@@ -12,7 +12,7 @@ from bevtraj.errors import InputError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    from bevtraj.data.sources.sim.config import LAYOUTS, PRESETS
+    from bevtraj.sim.config import LAYOUTS, PRESETS
 
     parser = sub.add_parser("sim", help="embedded multi-sensor driving world: generate scenes, preview one")
     actions = parser.add_subparsers(dest="sim_command", metavar="ACTION")
@@ -38,8 +38,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def run_generate(args: argparse.Namespace) -> int:
-    from bevtraj.data.sources.sim.config import WorldConfig
     from bevtraj.data.sources.sim.source import SimSource
+    from bevtraj.sim.config import WorldConfig
 
     check_output_dir(args.root, "--root")
     source = SimSource(
@@ -55,8 +55,8 @@ def run_generate(args: argparse.Namespace) -> int:
 
 
 def run_preview(args: argparse.Namespace) -> int:
-    from bevtraj.data.sources.sim.config import WorldConfig
-    from bevtraj.data.sources.sim.world import build_world
+    from bevtraj.sim.config import WorldConfig
+    from bevtraj.sim.world import build_world
 
     check_output_file(args.out, "--out", (".png",))
     cfg = WorldConfig.preset(args.preset)
@@ -80,7 +80,7 @@ def draw_preview(world: object, t: int, out: Path) -> None:
     import matplotlib.pyplot as plt
 
     from bevtraj.conventions import CAMERA_NAMES, FUTURE_STEPS, PAST_STEPS, AgentType
-    from bevtraj.data.sources.sim.world import World
+    from bevtraj.sim.world import World
 
     assert isinstance(world, World)
     cfg = world.config

@@ -32,13 +32,13 @@ import torch
 from bevtraj.conventions import MAX_AGENTS, AgentType
 from bevtraj.data.schema import DataError, Scene
 from bevtraj.data.sources.base import Source
-from bevtraj.data.sources.sim.tracking import TrackingErrorModel, perceive
 from bevtraj.data.tracker_output import TrackerOutput
 from bevtraj.eval.multiworld import WorldAssemblyConfig, assemble_worlds, independent_worlds, repeat_modes
 from bevtraj.eval.occupancy import OccupancyConfig, OccupancyIoU, gt_occupancy, predicted_occupancy
 from bevtraj.eval.scene_frames import ActorSelection, FramePrediction, FrameTruth, View, predict_frames
 from bevtraj.eval.scene_metrics import SceneCounts, aggregate_scene_counts, scene_counts
 from bevtraj.prediction import Predictor
+from bevtraj.sim.tracking import TrackingErrorModel, perceive
 
 SCENE_PROTOCOLS: tuple[str, ...] = ("scene", "occupancy")
 GT_HIST = "gt_hist"

@@ -9,7 +9,7 @@ predicted in batches. Predictions and ground truth are moved from each actor's t
 the ego frame at "now", the one frame of the scene-level metrics.
 
 The inputs may come from a *view* of the scene (``views``): the ground truth itself (GT histories)
-or the tracks a tracker reports (:mod:`bevtraj.data.sources.sim.tracking`,
+or the tracks a tracker reports (:mod:`bevtraj.sim.tracking`,
 :mod:`bevtraj.data.tracker_output`); the ground truth of every frame always comes from the true scene.
 """
 

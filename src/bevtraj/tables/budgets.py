@@ -20,7 +20,7 @@ class Budget:
         name: Its name (``--budget``).
         train_scenes: Scenes of the world's train split.
         val_scenes: Scenes of the val split (every table is scored on all of them).
-        world: The world's preset (``bevtraj.data.sources.sim.config.WorldConfig.preset``).
+        world: The world's preset (``bevtraj.sim.config.WorldConfig.preset``).
         max_steps: Optimizer steps per model.
         batch_size: Windows per step.
         windows_per_epoch: Training windows per epoch (evenly spread over the train split).

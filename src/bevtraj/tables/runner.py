@@ -159,8 +159,8 @@ def _window(predictor: Any, source: Any, split: str, progress: bool) -> dict[str
 def _scene(
     predictor: Any, source: Any, split: str, what: set[str], seed: int, progress: bool
 ) -> dict[str, Any]:
-    from bevtraj.data.sources.sim.tracking import TrackingErrorModel
     from bevtraj.eval.scene_eval import evaluate_scenes
+    from bevtraj.sim.tracking import TrackingErrorModel
 
     protocols = tuple(p for p in (SCENE, OCCUPANCY) if p in what)
     return evaluate_scenes(

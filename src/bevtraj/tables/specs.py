@@ -225,7 +225,7 @@ TABLES: dict[str, TableSpec] = {
             ["Method", "IoU ↑"],
             _table_iii,
             "E2E: histories from the embedded world's tracking-error model "
-            "(bevtraj.data.sources.sim.tracking, default parameters, seeded).",
+            "(bevtraj.sim.tracking, default parameters, seeded).",
         ),
         TableSpec(
             "IV",

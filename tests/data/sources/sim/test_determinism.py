@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 
 from bevtraj.data.sources.sim.cache import encode_scene
-from bevtraj.data.sources.sim.world import generate_scene
+from bevtraj.data.sources.sim.scene import generate_scene
 
 
 def test_same_seed_same_bytes(tiny_config) -> None:

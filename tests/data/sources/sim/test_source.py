@@ -10,7 +10,8 @@ import pytest
 from bevtraj.conventions import FUTURE_STEPS, PAST_STEPS, AgentType
 from bevtraj.data.schema import DataError
 from bevtraj.data.sources.base import make_source
-from bevtraj.data.sources.sim.world import build_world
+from bevtraj.data.sources.sim.scene import sensor_frame
+from bevtraj.sim.world import build_world
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +35,7 @@ def test_cache_round_trip_matches_generation(source, tiny_config) -> None:
     np.testing.assert_allclose(scene.positions[scene.valid], world.tracks.positions[world.tracks.valid])
     t = tiny_config.sensor_steps()[0]
     frame = scene.sensors[t]
-    fresh = world.sensor_frame(t)
+    fresh = sensor_frame(world, t)
     assert frame.lidar.shape == fresh.lidar.shape
     np.testing.assert_allclose(frame.lidar[:, :3], fresh.lidar[:, :3], atol=0.006)  # 1 cm storage
     assert [c.name for c in frame.cameras] == [c.name for c in fresh.cameras]

@@ -1,16 +1,7 @@
-"""The embedded multi-sensor driving world (source ``sim``): procedural roads, traffic, a
-ray-cast LiDAR and six surround cameras, BEV labels, and an on-disk scene cache."""
+"""The embedded world of :mod:`bevtraj.sim` as the data source ``sim``: each world's ``Scene``
+record and an on-disk cache of scenes."""
 
-from bevtraj.data.sources.sim.config import SensorConfig, WorldConfig
+from bevtraj.data.sources.sim.scene import generate_scene, sensor_frame, world_scene
 from bevtraj.data.sources.sim.source import SimSource, select_windows
-from bevtraj.data.sources.sim.world import World, build_world, generate_scene
 
-__all__ = [
-    "SensorConfig",
-    "SimSource",
-    "World",
-    "WorldConfig",
-    "build_world",
-    "generate_scene",
-    "select_windows",
-]
+__all__ = ["SimSource", "generate_scene", "select_windows", "sensor_frame", "world_scene"]

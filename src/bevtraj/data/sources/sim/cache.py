@@ -21,8 +21,8 @@ import numpy as np
 from bevtraj.conventions import DT
 from bevtraj.data.inputs import CAMERAS, LIDAR
 from bevtraj.data.schema import CameraFrame, DataError, Scene, SensorFrame
-from bevtraj.data.sources.sim.config import WorldConfig
 from bevtraj.data.vector_map import LazySceneMap, lanes_map
+from bevtraj.sim.config import WorldConfig
 
 
 def encode_scene(scene: Scene, index: int) -> dict[str, np.ndarray]:

@@ -16,9 +16,9 @@ from bevtraj.data.schema import DataError, Scene, Window
 from bevtraj.data.sources.base import Source, register_source
 from bevtraj.data.sources.options import as_bool, as_int
 from bevtraj.data.sources.sim.cache import SceneCache, encode_scene
-from bevtraj.data.sources.sim.config import PRESETS, WorldConfig
-from bevtraj.data.sources.sim.world import generate_scene
+from bevtraj.data.sources.sim.scene import generate_scene
 from bevtraj.progress import progress as progress_bar
+from bevtraj.sim.config import PRESETS, WorldConfig
 
 SPLIT_OFFSETS: dict[str, int] = {"train": 0, "val": 1_000_000, "test": 2_000_000}
 """Seed of scene i of a split = offset + i: the splits never share a seed."""

@@ -17,10 +17,10 @@ import numpy as np
 import numpy.typing as npt
 
 from bevtraj.conventions import DT, AgentType
-from bevtraj.data.sources.sim.config import EGO_MIN_SPEED, EGO_ROUTE_EXTRA_M, EGO_ROUTE_SLACK, WorldConfig
-from bevtraj.data.sources.sim.roads import Lane, RoadNetwork, arc_length, headings, resample
-from bevtraj.data.sources.sim.scenery import Closure, Scenery
 from bevtraj.geometry import NDArrayF
+from bevtraj.sim.config import EGO_MIN_SPEED, EGO_ROUTE_EXTRA_M, EGO_ROUTE_SLACK, WorldConfig
+from bevtraj.sim.roads import Lane, RoadNetwork, arc_length, headings, resample
+from bevtraj.sim.scenery import Closure, Scenery
 
 A_LAT = 2.2  # comfortable lateral acceleration (m/s^2)
 B_COMF = 2.0  # comfortable braking (m/s^2)

@@ -14,8 +14,9 @@ import numpy as np
 import numpy.typing as npt
 
 from bevtraj.conventions import BEVClass
-from bevtraj.data.sources.sim.config import WorldConfig
-from bevtraj.data.sources.sim.roads import (
+from bevtraj.geometry import SE2, BEVGrid, NDArrayF
+from bevtraj.sim.config import WorldConfig
+from bevtraj.sim.roads import (
     CROSSWALK_M,
     RING_SPLIT_M,
     Junction,
@@ -23,7 +24,6 @@ from bevtraj.data.sources.sim.roads import (
     arc_length,
     left_normals,
 )
-from bevtraj.geometry import SE2, BEVGrid, NDArrayF
 
 CURB_HEIGHT_M = 0.15
 

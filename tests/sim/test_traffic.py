@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import sim_invariants as inv
 
-from bevtraj.data.sources.sim import roads
-from bevtraj.data.sources.sim.config import WorldConfig
-from bevtraj.data.sources.sim.world import build_world
+from bevtraj.sim import roads
+from bevtraj.sim.config import WorldConfig
+from bevtraj.sim.world import build_world
 
 SEEDS = range(8)
 ROUNDABOUT_SEEDS = range(5)
@@ -97,10 +97,10 @@ def test_lone_roads_start_and_end_beyond_the_world(preset: str) -> None:
 def test_route_stuck_before_a_closed_turn_is_refused_not_raised() -> None:
     """Seed 39: a 42 m link lane whose only turn is closed and too short for a comfortable lane
     change; the walk now makes a tight change or gives up (None), never calls choice on nothing."""
-    from bevtraj.data.sources.sim import world
-    from bevtraj.data.sources.sim.raster import build_raster
-    from bevtraj.data.sources.sim.scenery import build_scenery
-    from bevtraj.data.sources.sim.traffic import ROUTE_STEP, _build_route
+    from bevtraj.sim import world
+    from bevtraj.sim.raster import build_raster
+    from bevtraj.sim.scenery import build_scenery
+    from bevtraj.sim.traffic import ROUTE_STEP, _build_route
 
     cfg = WorldConfig.preset("demo")
     net = roads.build_network(world._rng(39, 1), cfg)

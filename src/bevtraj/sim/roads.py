@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bevtraj.data.sources.sim.config import PARKING_WIDTH_M, WorldConfig
 from bevtraj.geometry import NDArrayF, wrap_angle
+from bevtraj.sim.config import PARKING_WIDTH_M, WorldConfig
 
 RING_SPLAY_M = 9.0
 """Radius of the entry / exit arcs of a roundabout."""

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from bevtraj.conventions import AgentType
-from bevtraj.data.sources.sim import world as world_mod
-from bevtraj.data.sources.sim.config import WorldConfig
-from bevtraj.data.sources.sim.validate import traffic_problems
-from bevtraj.data.sources.sim.world import World, build_world
+from bevtraj.sim import world as world_mod
+from bevtraj.sim.config import WorldConfig
+from bevtraj.sim.validate import traffic_problems
+from bevtraj.sim.world import World, build_world
 
 
 @pytest.fixture(scope="module")

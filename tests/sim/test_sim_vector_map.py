@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from bevtraj.data.sources.sim.config import WorldConfig
-from bevtraj.data.sources.sim.roads import build_network
 from bevtraj.data.vector_map import MapType, infer_successors, lanes_map
+from bevtraj.sim.config import WorldConfig
+from bevtraj.sim.roads import build_network
 
 
 def test_inferred_lane_graph_is_the_ground_truth_graph() -> None:

@@ -11,10 +11,10 @@ import numpy as np
 import numpy.typing as npt
 
 from bevtraj.conventions import DT, AgentType
-from bevtraj.data.sources.sim.config import WorldConfig
-from bevtraj.data.sources.sim.raster import WorldRaster
-from bevtraj.data.sources.sim.traffic import Tracks
 from bevtraj.geometry import NDArrayF
+from bevtraj.sim.config import WorldConfig
+from bevtraj.sim.raster import WorldRaster
+from bevtraj.sim.traffic import Tracks
 
 MAX_ACCEL = 8.9
 """|Longitudinal acceleration| (m/s^2) from finite differences of the positions."""

@@ -9,10 +9,10 @@ import numpy as np
 import numpy.typing as npt
 
 from bevtraj.conventions import BEVClass
-from bevtraj.data.sources.sim.config import WorldConfig
-from bevtraj.data.sources.sim.raster import Material, WorldRaster
-from bevtraj.data.sources.sim.roads import Junction, RoadNetwork, arc_length, headings
 from bevtraj.geometry import NDArrayF
+from bevtraj.sim.config import WorldConfig
+from bevtraj.sim.raster import Material, WorldRaster
+from bevtraj.sim.roads import Junction, RoadNetwork, arc_length, headings
 
 
 @dataclass
@@ -412,7 +412,7 @@ def _island(out: _BoxList, occ: _Occupancy, jn: Junction, rng: np.random.Generat
 
 
 def _color(material: int, rng: np.random.Generator | None = None) -> NDArrayF:
-    from bevtraj.data.sources.sim.raster import BASE_COLOR
+    from bevtraj.sim.raster import BASE_COLOR
 
     base = BASE_COLOR[material].astype(np.float64)
     if rng is None:

@@ -1,5 +1,7 @@
 """One scene of the embedded world from a seed: roads, scenery, traffic, sensors, labels.
 
+The ``Scene`` record of a world is built by the data source (:mod:`bevtraj.data.sources.sim.scene`).
+
 Each stage draws from its own child of ``SeedSequence(seed)``, so the same seed gives the same
 bytes, and turning sensors off does not change the traffic. Traffic that breaks an invariant is
 redrawn, and a layout that cannot carry valid traffic is redrawn from a derived sub-seed (see
@@ -12,18 +14,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bevtraj.conventions import CAMERA_NAMES, DT, AgentType
-from bevtraj.data.schema import CameraFrame, Scene, SensorFrame
-from bevtraj.data.sources.sim.camera import CameraImage, Conditions, cam_to_ego, intrinsics, render
-from bevtraj.data.sources.sim.config import WorldConfig
-from bevtraj.data.sources.sim.lidar import aggregate, render_sweep
-from bevtraj.data.sources.sim.raster import BASE_COLOR, Material, WorldRaster, bev_labels, build_raster
-from bevtraj.data.sources.sim.roads import RoadNetwork, build_network
-from bevtraj.data.sources.sim.scenery import Boxes, Scenery, build_scenery
-from bevtraj.data.sources.sim.traffic import Tracks, simulate
-from bevtraj.data.sources.sim.validate import traffic_problems
-from bevtraj.data.vector_map import LazySceneMap, lanes_map
+from bevtraj.conventions import CAMERA_NAMES, AgentType
 from bevtraj.geometry import SE2
+from bevtraj.sim.camera import CameraImage, Conditions, render
+from bevtraj.sim.config import WorldConfig
+from bevtraj.sim.lidar import aggregate, render_sweep
+from bevtraj.sim.raster import BASE_COLOR, Material, WorldRaster, bev_labels, build_raster
+from bevtraj.sim.roads import RoadNetwork, build_network
+from bevtraj.sim.scenery import Boxes, Scenery, build_scenery
+from bevtraj.sim.traffic import Tracks, simulate
+from bevtraj.sim.validate import traffic_problems
 
 _AGENT_MATERIAL = {
     AgentType.VEHICLE: Material.VEHICLE,
@@ -108,53 +108,8 @@ class World:
             for name in CAMERA_NAMES
         ]
 
-    def sensor_frame(self, t: int) -> SensorFrame:
-        cfg = self.config.sensors
-        lidar = self.render_lidar(t)[0] if cfg.lidar else np.zeros((0, 5), np.float32)
-        cams: tuple[CameraFrame, ...] = ()
-        if cfg.cameras:
-            cams = tuple(
-                CameraFrame(
-                    name,
-                    view.image,
-                    intrinsics(name, cfg).astype(np.float32),
-                    cam_to_ego(name).astype(np.float32),
-                )
-                for name, view in zip(CAMERA_NAMES, self.render_cameras(t), strict=True)
-            )
-        return SensorFrame(lidar, cams)
-
     def bev_label(self, t: int) -> np.ndarray:
         return bev_labels(self.raster, self.ego_pose(t), self.config.bev_grid)
-
-    def scene(self, name: str, sensors: bool = True) -> Scene:
-        """The ``Scene`` record; sensors and BEV labels at ``config.sensor_steps()``."""
-        tr = self.tracks
-        steps = self.config.sensor_steps()
-        frames = {t: self.sensor_frame(t) for t in steps} if sensors else {}
-        ids = tuple(
-            "ego" if i == tr.ego else f"{'vpc'[min(int(k), 2)]}{i:03d}" for i, k in enumerate(tr.types)
-        )
-        positions = np.where(tr.valid[..., None], tr.positions, 0.0)
-        lanes = tuple(ln.xy.astype(np.float64) for ln in self.network.lanes)
-        return Scene(
-            name=name,
-            source="sim",
-            timestamps=np.arange(self.config.num_steps, dtype=np.float64) * DT,
-            agent_ids=ids,
-            agent_types=tr.types.astype(np.int64),
-            sizes=tr.sizes.astype(np.float64),
-            positions=positions,
-            headings=np.where(tr.valid, tr.headings, 0.0),
-            valid=tr.valid.copy(),
-            ego_index=int(tr.ego),
-            keyframe=np.ones(self.config.num_steps, dtype=bool),
-            sensors=frames,
-            bev_labels={t: self.bev_label(t) for t in steps},
-            lanes=lanes,
-            tags=self.tags,
-            vector_map=LazySceneMap(lanes_map, lanes, f"sim scene {name}"),
-        )
 
 
 LAYOUT_TRIES = 8
@@ -240,8 +195,3 @@ def build_world(seed: int, config: WorldConfig) -> World:
         cond,
         np.clip(colors, 0, 255).astype(np.float32),
     )
-
-
-def generate_scene(seed: int, config: WorldConfig, name: str | None = None, sensors: bool = True) -> Scene:
-    """Generate scene ``seed`` with sensors and labels (see :class:`World`)."""
-    return build_world(seed, config).scene(name or f"sim-{seed:08d}", sensors=sensors)

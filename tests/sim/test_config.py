@@ -2,8 +2,8 @@ from __future__ import annotations
 
 import pytest
 
-from bevtraj.data.sources.sim.config import SensorConfig, WorldConfig
 from bevtraj.data.sources.sim.source import SimSource
+from bevtraj.sim.config import SensorConfig, WorldConfig
 
 
 @pytest.mark.parametrize(

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from bevtraj.conventions import DT, AgentType
-from bevtraj.data.sources.sim.world import World
+from bevtraj.sim.world import World
 
 
 def corners(xy: np.ndarray, yaw: np.ndarray, size: np.ndarray, shrink: float) -> np.ndarray:

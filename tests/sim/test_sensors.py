@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from bevtraj.conventions import CAMERA_NAMES, BEVClass
-from bevtraj.data.sources.sim.camera import cam_to_ego, intrinsics
-from bevtraj.data.sources.sim.lidar import render_sweep
-from bevtraj.data.sources.sim.raster import CURB_HEIGHT_M, Material
-from bevtraj.data.sources.sim.raycast import NO_INSTANCE
+from bevtraj.sim.camera import cam_to_ego, intrinsics
+from bevtraj.sim.lidar import render_sweep
+from bevtraj.sim.raster import CURB_HEIGHT_M, Material
+from bevtraj.sim.raycast import NO_INSTANCE
 
 
 def _in_box(points_xy, z, boxes, k, pad):

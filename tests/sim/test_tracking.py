@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bevtraj.data.schema import Scene
-from bevtraj.data.sources.sim.tracking import TrackingErrorModel, in_view, perceive
+from bevtraj.sim.tracking import TrackingErrorModel, in_view, perceive
 
 T = 200
 
