@@ -1,4 +1,5 @@
-"""Frames and the BEV grid: the one SE(2) type and the one ego-metres <-> grid mapping.
+"""Frames, the BEV grid and plane geometry: the one SE(2) type, the one ego-metres <-> grid mapping,
+box corners and polyline helpers (arc length, uniform resampling, tangents, curvature).
 
 Frames (see docs/contract.md):
   * world frame: whatever the dataset's global frame is (z up);
@@ -23,8 +24,8 @@ import numpy.typing as npt
 import torch
 
 from bevtraj.conventions import BEV_RANGE_M, BEV_SIZE
+from bevtraj.typing import NDArrayF
 
-NDArrayF = npt.NDArray[np.floating[Any]]
 ArrayT = TypeVar("ArrayT", np.ndarray, torch.Tensor)
 
 
@@ -204,3 +205,72 @@ def _stack(a: Any, b: Any, like: ArrayT) -> ArrayT:
     if isinstance(like, torch.Tensor):
         return torch.stack((a, b), dim=-1)
     return np.stack((a, b), axis=-1)
+
+
+def box_corners(center: NDArrayF, yaw: Any, half_length: Any, half_width: Any) -> NDArrayF:
+    """Footprint corners of oriented boxes, shape (..., 4, 2).
+
+    Args:
+        center: (..., 2) box centres.
+        yaw: (...) headings of the boxes' length axes.
+        half_length: (...) half lengths.
+        half_width: (...) half widths.
+
+    Returns:
+        Corners front-left, front-right, rear-right, rear-left (length axis forward, width to the left).
+    """
+    c, s = np.asarray(np.cos(yaw))[..., None], np.asarray(np.sin(yaw))[..., None]
+    lx = np.asarray(half_length)[..., None] * np.array([1.0, 1.0, -1.0, -1.0])
+    ly = np.asarray(half_width)[..., None] * np.array([1.0, -1.0, -1.0, 1.0])
+    return np.stack((center[..., None, 0] + c * lx - s * ly, center[..., None, 1] + s * lx + c * ly), -1)
+
+
+def arc_length(xy: NDArrayF) -> NDArrayF:
+    """Cumulative arc length (M,) of a polyline (M, 2)."""
+    return np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))))
+
+
+def resample_uniform(xy: NDArrayF, step: float) -> NDArrayF:
+    """Resample a polyline (M, 2) at uniform arc length ``step`` (the end point kept)."""
+    seg = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    s = np.concatenate(([0.0], np.cumsum(seg)))
+    n = max(int(np.ceil(s[-1] / step)), 1)
+    t = np.linspace(0.0, s[-1], n + 1)
+    return np.stack((np.interp(t, s, xy[:, 0]), np.interp(t, s, xy[:, 1])), axis=1)
+
+
+def tangent_headings(xy: NDArrayF) -> NDArrayF:
+    """Tangent heading (M,) of a polyline (M, 2) (central differences)."""
+    d = np.gradient(xy, axis=0)
+    return np.arctan2(d[:, 1], d[:, 0])
+
+
+def left_normals(xy: NDArrayF) -> NDArrayF:
+    """Unit normals (M, 2) pointing left of a polyline (M, 2)."""
+    h = tangent_headings(xy)
+    return np.stack((-np.sin(h), np.cos(h)), axis=1)
+
+
+def signed_curvature(xy: NDArrayF) -> NDArrayF:
+    """Signed curvature (M,) of a uniformly sampled polyline (M, 2) (positive turning left)."""
+    h = np.unwrap(tangent_headings(xy))
+    s = arc_length(xy)
+    return np.gradient(h, s, edge_order=1) if len(xy) > 2 else np.zeros(len(xy))
+
+
+def hermite_curve(p0: NDArrayF, h0: float, p1: NDArrayF, h1: float, step: float) -> NDArrayF:
+    """A cubic Hermite curve from ``p0`` (heading h0) to ``p1`` (heading h1), resampled every ``step``.
+
+    Tangent lengths follow the cubic-Bezier circle approximation, so a 90 degree turn is close to
+    a circular arc and a straight connection is a straight line.
+    """
+    chord = float(np.linalg.norm(p1 - p0))
+    turn = abs(float(wrap_angle(np.asarray(h1 - h0))))
+    half = max(turn / 2, 1e-6)
+    scale = 3.0 * (4.0 / 3.0) * np.tan(turn / 4) / (2 * np.sin(half)) if turn > 1e-3 else 1.0
+    m = chord * scale
+    t = np.linspace(0, 1, max(int(chord / 0.1), 20))[:, None]
+    d0 = m * np.array([np.cos(h0), np.sin(h0)])
+    d1 = m * np.array([np.cos(h1), np.sin(h1)])
+    h00, h10, h01, h11 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t, -2 * t**3 + 3 * t**2, t**3 - t**2
+    return resample_uniform(h00 * p0 + h10 * d0 + h01 * p1 + h11 * d1, step)

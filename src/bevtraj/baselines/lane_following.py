@@ -39,10 +39,11 @@ from bevtraj.baselines.constant_velocity import DEFAULT_SIGMA_M, ConstantVelocit
 from bevtraj.baselines.ctrv import CTRV
 from bevtraj.conventions import DT, FUTURE_STEPS
 from bevtraj.data.map_crop import VectorMapConfig
-from bevtraj.data.schema import Batch, DataError, NDArray
+from bevtraj.data.schema import Batch, DataError
 from bevtraj.data.vector_map import CENTRELINE_TYPES
 from bevtraj.geometry import wrap_angle
 from bevtraj.prediction import Prediction
+from bevtraj.typing import NDArray
 
 MAX_ROUTES = 64
 """Most routes enumerated per target before scoring (a bound on junction-dense crops)."""

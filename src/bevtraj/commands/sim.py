@@ -80,6 +80,7 @@ def draw_preview(world: object, t: int, out: Path) -> None:
     import matplotlib.pyplot as plt
 
     from bevtraj.conventions import CAMERA_NAMES, FUTURE_STEPS, PAST_STEPS, AgentType
+    from bevtraj.geometry import box_corners
     from bevtraj.sim.world import World
 
     assert isinstance(world, World)
@@ -113,7 +114,7 @@ def draw_preview(world: object, t: int, out: Path) -> None:
         col = "w" if a == tr.ego else colors.get(AgentType(int(tr.types[a])), "c")
         ax.plot(p[:, 1], p[:, 0], color=col, lw=1.2)
         ax.plot(f[:, 1], f[:, 0], color=col, lw=0.8, ls="--")
-        corners = _box(tr.positions[a, t], tr.headings[a, t], tr.sizes[a, :2])
+        corners = box_corners(tr.positions[a, t], tr.headings[a, t], tr.sizes[a, 0] / 2, tr.sizes[a, 1] / 2)
         c = inv.apply_points(corners)
         ax.fill(c[:, 1], c[:, 0], color=col, alpha=0.6 if not tr.parked[a] else 0.3)
     ax.set_xlim(r, -r)
@@ -133,10 +134,3 @@ def draw_preview(world: object, t: int, out: Path) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=90)
     plt.close(fig)
-
-
-def _box(center: np.ndarray, yaw: float, size: np.ndarray) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    hl, hw = size[0] / 2, size[1] / 2
-    loc = np.array([[hl, hw], [hl, -hw], [-hl, -hw], [-hl, hw]])
-    return center + loc @ np.array([[c, s], [-s, c]])

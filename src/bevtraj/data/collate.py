@@ -10,7 +10,8 @@ import numpy as np
 import torch
 
 from bevtraj.conventions import AgentType
-from bevtraj.data.schema import Batch, DataError, NDArray, Sample
+from bevtraj.data.schema import Batch, DataError, Sample
+from bevtraj.typing import NDArray
 
 # Optional per-sample arrays that are stacked as they are (all samples or none).
 _OPTIONAL_STACKED = (

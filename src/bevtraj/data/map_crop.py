@@ -19,9 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bevtraj.data.schema import DataError, NDArray
+from bevtraj.data.schema import DataError
 from bevtraj.data.vector_map import MapType, SceneMap
 from bevtraj.geometry import SE2
+from bevtraj.typing import NDArray
 
 
 @dataclass(frozen=True)

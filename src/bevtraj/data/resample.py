@@ -9,7 +9,6 @@ An inserted step is valid only when BOTH bracketing keyframes are valid: a gap i
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -17,8 +16,7 @@ import numpy.typing as npt
 from bevtraj.conventions import KEYFRAME_STRIDE
 from bevtraj.data.schema import DataError
 from bevtraj.geometry import wrap_angle
-
-NDArray = npt.NDArray[Any]
+from bevtraj.typing import NDArray
 
 
 @dataclass(frozen=True)

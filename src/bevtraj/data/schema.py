@@ -12,7 +12,6 @@ from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import numpy.typing as npt
 import torch
 
 from bevtraj.conventions import (
@@ -23,11 +22,10 @@ from bevtraj.conventions import (
     AgentType,
 )
 from bevtraj.errors import InputError
+from bevtraj.typing import NDArray
 
 if TYPE_CHECKING:
     from bevtraj.data.vector_map import LazySceneMap, SceneMap
-
-NDArray = npt.NDArray[Any]
 
 
 MAX_COORDINATE_M = 1e8

@@ -20,8 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from bevtraj.conventions import AgentType
-from bevtraj.data.schema import NDArray, Scene
+from bevtraj.data.schema import Scene
 from bevtraj.geometry import wrap_angle
+from bevtraj.typing import NDArray
 
 MOVING_SPEED = 0.5
 """m/s: slower is standing (covers the 2 Hz annotation jitter of parked cars, ~0.1 m/s)."""

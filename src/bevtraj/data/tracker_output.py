@@ -27,7 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from bevtraj.conventions import AgentType
-from bevtraj.data.schema import DataError, NDArray, Scene
+from bevtraj.data.schema import DataError, Scene
+from bevtraj.typing import NDArray
 
 COLUMNS: tuple[str, ...] = ("scene", "step", "track_id", "type", "x", "y", "heading", "length", "width")
 """Required columns (``height`` is optional)."""

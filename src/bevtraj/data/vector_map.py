@@ -25,7 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from bevtraj.data.schema import DataError, NDArray, Scene
+from bevtraj.data.schema import DataError, Scene
+from bevtraj.typing import NDArray
 
 
 @unique

@@ -25,9 +25,10 @@ from bevtraj.conventions import (
     AgentType,
 )
 from bevtraj.data.map_crop import VectorMapConfig, crop_vector_map
-from bevtraj.data.schema import DataError, NDArray, Sample, Scene, SensorFrame, Window
+from bevtraj.data.schema import DataError, Sample, Scene, SensorFrame, Window
 from bevtraj.data.vector_map import scene_map_of
 from bevtraj.geometry import SE2
+from bevtraj.typing import NDArray
 
 F = AgentFeature
 _TYPE_COLUMNS = {

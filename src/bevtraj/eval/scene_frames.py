@@ -25,11 +25,12 @@ from tqdm import tqdm
 
 from bevtraj.conventions import BEV_RANGE_M, FUTURE_STEPS, MAX_AGENTS, AgentType
 from bevtraj.data.collate import collate_samples
-from bevtraj.data.schema import DataError, NDArray, Scene, Window
+from bevtraj.data.schema import DataError, Scene, Window
 from bevtraj.data.sources.base import Source
 from bevtraj.data.windows import make_sample
 from bevtraj.geometry import SE2, se2_apply
 from bevtraj.prediction import Predictor
+from bevtraj.typing import NDArray
 
 View = Callable[[Scene], Scene]
 """A scene -> the scene the predictor sees (identity for ground-truth histories)."""

@@ -9,11 +9,12 @@ import numpy as np
 import numpy.typing as npt
 
 from bevtraj.conventions import CAMERA_NAMES
-from bevtraj.geometry import SE2, NDArrayF
+from bevtraj.geometry import SE2
 from bevtraj.sim.config import SensorConfig
 from bevtraj.sim.raster import Material, WorldRaster
 from bevtraj.sim.raycast import base_colors, cast, ground_texture
 from bevtraj.sim.scenery import Boxes
+from bevtraj.typing import NDArrayF
 
 # name: (x, y, z in the ego frame, yaw in degrees, focal length at 1600 px width) - nuScenes-like.
 RIG: dict[str, tuple[float, float, float, float, float]] = {

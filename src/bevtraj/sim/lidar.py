@@ -8,11 +8,12 @@ import numpy as np
 import numpy.typing as npt
 
 from bevtraj.conventions import DT
-from bevtraj.geometry import SE2, NDArrayF
+from bevtraj.geometry import SE2
 from bevtraj.sim.config import SensorConfig
 from bevtraj.sim.raster import INTENSITY, WorldRaster
 from bevtraj.sim.raycast import cast
 from bevtraj.sim.scenery import Boxes
+from bevtraj.typing import NDArrayF
 
 LIDAR_MOUNT = (0.94, 0.0)
 """LiDAR x, y in the ego frame (nuScenes LIDAR_TOP is about 0.94 m ahead of the rear axle)."""

@@ -14,16 +14,15 @@ import numpy as np
 import numpy.typing as npt
 
 from bevtraj.conventions import BEVClass
-from bevtraj.geometry import SE2, BEVGrid, NDArrayF
+from bevtraj.geometry import SE2, BEVGrid, arc_length, left_normals
 from bevtraj.sim.config import WorldConfig
 from bevtraj.sim.roads import (
     CROSSWALK_M,
     RING_SPLIT_M,
     Junction,
     RoadNetwork,
-    arc_length,
-    left_normals,
 )
+from bevtraj.typing import NDArrayF
 
 CURB_HEIGHT_M = 0.15
 

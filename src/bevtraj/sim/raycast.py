@@ -14,9 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from bevtraj.geometry import NDArrayF
 from bevtraj.sim.raster import BASE_COLOR, CURB_HEIGHT_M, Material, WorldRaster
 from bevtraj.sim.scenery import Boxes
+from bevtraj.typing import NDArrayF
 
 NO_INSTANCE = -(2**31)
 """Instance id of ground, curb and sky hits."""

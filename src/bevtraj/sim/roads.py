@@ -14,8 +14,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bevtraj.geometry import NDArrayF, wrap_angle
+from bevtraj.geometry import (
+    arc_length,
+    hermite_curve,
+    left_normals,
+    resample_uniform,
+    signed_curvature,
+    tangent_headings,
+    wrap_angle,
+)
 from bevtraj.sim.config import PARKING_WIDTH_M, WorldConfig
+from bevtraj.typing import NDArrayF
 
 RING_SPLAY_M = 9.0
 """Radius of the entry / exit arcs of a roundabout."""
@@ -30,56 +39,6 @@ APPROACH_M = 25.0
 """Straight stretch of every arm next to a junction (crosswalk and stop line live there)."""
 CROSSWALK_M = (1.0, 4.0)
 """Crosswalk band, as distance from the junction boundary along the arm."""
-
-
-def resample(xy: NDArrayF, step: float = STEP_M) -> NDArrayF:
-    """Resample a polyline (M, 2) at uniform arc length ``step`` (the end point kept)."""
-    seg = np.linalg.norm(np.diff(xy, axis=0), axis=1)
-    s = np.concatenate(([0.0], np.cumsum(seg)))
-    n = max(int(np.ceil(s[-1] / step)), 1)
-    t = np.linspace(0.0, s[-1], n + 1)
-    return np.stack((np.interp(t, s, xy[:, 0]), np.interp(t, s, xy[:, 1])), axis=1)
-
-
-def arc_length(xy: NDArrayF) -> NDArrayF:
-    """Cumulative arc length (M,) of a polyline (M, 2)."""
-    return np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))))
-
-
-def headings(xy: NDArrayF) -> NDArrayF:
-    """Tangent heading (M,) of a polyline (M, 2) (central differences)."""
-    d = np.gradient(xy, axis=0)
-    return np.arctan2(d[:, 1], d[:, 0])
-
-
-def curvature(xy: NDArrayF) -> NDArrayF:
-    """Signed curvature (M,) of a uniformly sampled polyline (M, 2)."""
-    h = np.unwrap(headings(xy))
-    s = arc_length(xy)
-    return np.gradient(h, s, edge_order=1) if len(xy) > 2 else np.zeros(len(xy))
-
-
-def left_normals(xy: NDArrayF) -> NDArrayF:
-    h = headings(xy)
-    return np.stack((-np.sin(h), np.cos(h)), axis=1)
-
-
-def hermite(p0: NDArrayF, h0: float, p1: NDArrayF, h1: float) -> NDArrayF:
-    """A cubic Hermite curve from ``p0`` (heading h0) to ``p1`` (heading h1), resampled.
-
-    Tangent lengths follow the cubic-Bezier circle approximation, so a 90 degree turn is close to
-    a circular arc and a straight connection is a straight line.
-    """
-    chord = float(np.linalg.norm(p1 - p0))
-    turn = abs(float(wrap_angle(np.asarray(h1 - h0))))
-    half = max(turn / 2, 1e-6)
-    scale = 3.0 * (4.0 / 3.0) * np.tan(turn / 4) / (2 * np.sin(half)) if turn > 1e-3 else 1.0
-    m = chord * scale
-    t = np.linspace(0, 1, max(int(chord / 0.1), 20))[:, None]
-    d0 = m * np.array([np.cos(h0), np.sin(h0)])
-    d1 = m * np.array([np.cos(h1), np.sin(h1)])
-    h00, h10, h01, h11 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t, -2 * t**3 + 3 * t**2, t**3 - t**2
-    return resample(h00 * p0 + h10 * d0 + h01 * p1 + h11 * d1)
 
 
 @dataclass
@@ -155,8 +114,8 @@ class Lane:
 
     def __post_init__(self) -> None:
         self.s = arc_length(self.xy)
-        self.heading = headings(self.xy)
-        self.curvature = curvature(self.xy)
+        self.heading = tangent_headings(self.xy)
+        self.curvature = signed_curvature(self.xy)
 
     @property
     def length(self) -> float:
@@ -254,7 +213,7 @@ def _turtle(
             outside = max(abs(p[0]), abs(p[1])) > limit
             entered = entered or not outside
             if (entered and outside) or total > 4 * limit:
-                return resample(np.asarray(pts))
+                return resample_uniform(np.asarray(pts), STEP_M)
 
 
 def _exit_distance(p: NDArrayF, d: NDArrayF, half: float) -> float:
@@ -307,7 +266,9 @@ def _plan(
         if back > 0:
             reach = back + STEP_M
             along = np.linspace(reach, 0.0, int(np.ceil(reach / STEP_M)) + 1)[:-1, None]
-            xy = resample(np.concatenate((p0 - along * np.array([np.cos(h0), np.sin(h0)]), xy)))
+            xy = resample_uniform(
+                np.concatenate((p0 - along * np.array([np.cos(h0), np.sin(h0)]), xy)), STEP_M
+            )
         return _Plan(layout, [], [Arm(xy, -1, -1)])
     if layout == "roundabout":
         center = rng.uniform(-20, 20, size=2)
@@ -344,7 +305,7 @@ def _plan(
         others_all.append(others)
     p0 = centers[0] + junctions[0].radius * u
     p1 = centers[1] - junctions[1].radius * u
-    arms.append(Arm(hermite(p0, rot, p1, rot), 0, 1))
+    arms.append(Arm(hermite_curve(p0, rot, p1, rot, STEP_M), 0, 1))
     for j in range(2):
         arms += arms_from(j, centers[j], others_all[j], junctions[j].radius)
     return _Plan(layout, junctions, arms)
@@ -378,7 +339,7 @@ def _plan_ok(plan: _Plan, road_half: float, cfg: WorldConfig, lanes: int) -> boo
         return False
     keep = []
     for arm in plan.arms:
-        kappa = np.abs(curvature(arm.xy))
+        kappa = np.abs(signed_curvature(arm.xy))
         if len(arm.xy) > 8 and kappa[3:-3].max(initial=0) > 1.05 / rmin:
             return False
         mask = np.ones(len(arm.xy), dtype=bool)
@@ -460,7 +421,7 @@ def _connectors(net_lanes: list[Lane], arms: list[Arm], j: int, n: int) -> list[
             else:
                 kind, ok = "right", a.index == n - 1 and b.index == n - 1
             if ok:
-                xy = hermite(a.xy[-1], float(a.heading[-1]), b.xy[0], float(b.heading[0]))
+                xy = hermite_curve(a.xy[-1], float(a.heading[-1]), b.xy[0], float(b.heading[0]), STEP_M)
                 conn = Lane(-1, xy, "connector", -1, True, a.index, junction=j, turn=kind)
                 conn.successors = [b.id]
                 a.successors.append(-len(out) - 1)  # patched to the real id below
@@ -472,7 +433,7 @@ def _arc(center: NDArrayF, radius: float, a0: float, a1: float) -> NDArrayF:
     """Points of a circular arc from angle ``a0`` to ``a1`` (either direction), resampled."""
     n = max(int(abs(a1 - a0) * radius / 0.1), 8)
     t = np.linspace(a0, a1, n + 1)
-    return resample(center + radius * np.stack((np.cos(t), np.sin(t)), axis=1))
+    return resample_uniform(center + radius * np.stack((np.cos(t), np.sin(t)), axis=1), STEP_M)
 
 
 def _ring_lanes(lanes: list[Lane], j: int, jn: Junction) -> list[Lane]:
@@ -605,7 +566,7 @@ def build_network(rng: np.random.Generator, cfg: WorldConfig) -> RoadNetwork:
             crosswalks.append(
                 Crosswalk(
                     arm.xy[k].copy(),
-                    float(headings(arm.xy)[k]),
+                    float(tangent_headings(arm.xy)[k]),
                     0.5 * (CROSSWALK_M[1] - CROSSWALK_M[0]),
                     road_half,
                     a,

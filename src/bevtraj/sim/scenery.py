@@ -9,10 +9,11 @@ import numpy as np
 import numpy.typing as npt
 
 from bevtraj.conventions import BEVClass
-from bevtraj.geometry import NDArrayF
+from bevtraj.geometry import arc_length, box_corners, tangent_headings
 from bevtraj.sim.config import WorldConfig
 from bevtraj.sim.raster import Material, WorldRaster
-from bevtraj.sim.roads import Junction, RoadNetwork, arc_length, headings
+from bevtraj.sim.roads import Junction, RoadNetwork
+from bevtraj.typing import NDArrayF
 
 
 @dataclass
@@ -78,12 +79,7 @@ class Boxes:
 
     def corners(self) -> NDArrayF:
         """Footprint corners (B, 4, 2)."""
-        c, s = np.cos(self.yaw), np.sin(self.yaw)
-        sx = np.array([1, 1, -1, -1])[None] * self.half[:, :1]
-        sy = np.array([1, -1, -1, 1])[None] * self.half[:, 1:]
-        x = self.center[:, :1] + c[:, None] * sx - s[:, None] * sy
-        y = self.center[:, 1:] + s[:, None] * sx + c[:, None] * sy
-        return np.stack((x, y), axis=-1)
+        return box_corners(self.center, self.yaw, self.half[:, 0], self.half[:, 1])
 
 
 @dataclass
@@ -172,11 +168,7 @@ class _Occupancy:
         return r, c
 
     def try_take(self, x: float, y: float, yaw: float, hl: float, hw: float, margin: float = 0.6) -> bool:
-        c, s = np.cos(yaw), np.sin(yaw)
-        hl, hw = hl + margin, hw + margin
-        loc = np.array([[hl, hw], [hl, -hw], [-hl, -hw], [-hl, hw]])
-        corners = np.stack((x + c * loc[:, 0] - s * loc[:, 1], y + s * loc[:, 0] + c * loc[:, 1]), axis=1)
-        cells = self._cells(corners)
+        cells = self._cells(box_corners(np.array([x, y]), yaw, hl + margin, hw + margin))
         if cells is None or self.taken[cells].any():
             return False
         self.taken[cells] = True
@@ -185,7 +177,7 @@ class _Occupancy:
 
 def _frame(arm_xy: NDArrayF, sigma: float) -> tuple[NDArrayF, NDArrayF, float]:
     s = arc_length(arm_xy)
-    h = np.unwrap(headings(arm_xy))
+    h = np.unwrap(tangent_headings(arm_xy))
     p = np.array([np.interp(sigma, s, arm_xy[:, 0]), np.interp(sigma, s, arm_xy[:, 1])])
     yaw = float(np.interp(sigma, s, h))
     return p, np.array([-np.sin(yaw), np.cos(yaw)]), yaw

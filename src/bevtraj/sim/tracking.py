@@ -38,7 +38,8 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from bevtraj.conventions import BEV_RANGE_M, DT, AgentType
-from bevtraj.data.schema import NDArray, Scene
+from bevtraj.data.schema import Scene
+from bevtraj.typing import NDArray
 
 FALSE_TRACK_SIZE = (4.5, 1.9, 1.7)
 """Length, width, height (m) of a false track's box."""

@@ -17,10 +17,11 @@ import numpy as np
 import numpy.typing as npt
 
 from bevtraj.conventions import DT, AgentType
-from bevtraj.geometry import NDArrayF
+from bevtraj.geometry import arc_length, left_normals, resample_uniform
 from bevtraj.sim.config import EGO_MIN_SPEED, EGO_ROUTE_EXTRA_M, EGO_ROUTE_SLACK, WorldConfig
-from bevtraj.sim.roads import Lane, RoadNetwork, arc_length, headings, resample
+from bevtraj.sim.roads import Lane, RoadNetwork
 from bevtraj.sim.scenery import Closure, Scenery
+from bevtraj.typing import NDArrayF
 
 A_LAT = 2.2  # comfortable lateral acceleration (m/s^2)
 B_COMF = 2.0  # comfortable braking (m/s^2)
@@ -428,7 +429,7 @@ def _ped_paths(
         a = int(rng.integers(len(net.arms)))
         arm = net.arms[a]
         sig = arc_length(arm.xy)
-        nrm = np.stack((-np.sin(headings(arm.xy)), np.cos(headings(arm.xy))), 1)
+        nrm = left_normals(arm.xy)
         side = float(rng.choice([-1.0, 1.0]))
         off = side * (rh + sw / 2) + rng.uniform(-0.4, 0.4)
         line = arm.xy + off * nrm
@@ -444,7 +445,7 @@ def _ped_paths(
             other = arm.xy - off * nrm
             back = other[k_mid : k_far : (1 if k_far > k_mid else -1)]
             across = np.linspace(line[k_mid], other[k_mid], 12)
-            path = resample(np.concatenate((first, across, back)), 0.25)
+            path = resample_uniform(np.concatenate((first, across, back)), 0.25)
             if max(np.abs(path).max(axis=0)) > lim + 40:
                 continue
             s_path = arc_length(path)
@@ -473,7 +474,7 @@ def _ped_paths(
             seg = line[k0 : k1 : (1 if k1 > k0 else -1)]
             if np.abs(seg).max() > lim + 40:
                 continue
-            path = resample(seg, 0.25)
+            path = resample_uniform(seg, 0.25)
             out.append((path, arc_length(path), None))
     return out
 

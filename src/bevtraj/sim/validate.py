@@ -11,10 +11,11 @@ import numpy as np
 import numpy.typing as npt
 
 from bevtraj.conventions import DT, AgentType
-from bevtraj.geometry import NDArrayF
+from bevtraj.geometry import box_corners
 from bevtraj.sim.config import WorldConfig
 from bevtraj.sim.raster import WorldRaster
 from bevtraj.sim.traffic import Tracks
+from bevtraj.typing import NDArrayF
 
 MAX_ACCEL = 8.9
 """|Longitudinal acceleration| (m/s^2) from finite differences of the positions."""
@@ -26,14 +27,6 @@ MIN_ON_ROAD = 0.996
 """Fraction of its steps a moving vehicle's (0.3 m shrunk) corners all lie on drivable ground."""
 OVERLAP_SHRINK_M = 0.04
 """Boxes are shrunk by this before the overlap test (touching is not overlapping)."""
-
-
-def _corners(xy: NDArrayF, yaw: NDArrayF, half_l: NDArrayF, half_w: NDArrayF) -> NDArrayF:
-    """(..., 4, 2) box corners from centres (..., 2), yaws (...) and half sizes (...)."""
-    c, s = np.cos(yaw)[..., None], np.sin(yaw)[..., None]
-    lx = half_l[..., None] * np.array([1.0, 1.0, -1.0, -1.0])
-    ly = half_w[..., None] * np.array([1.0, -1.0, -1.0, 1.0])
-    return np.stack((xy[..., None, 0] + c * lx - s * ly, xy[..., None, 1] + s * lx + c * ly), -1)
 
 
 def _separated(a: NDArrayF, b: NDArrayF) -> npt.NDArray[np.bool_]:
@@ -64,8 +57,8 @@ def _overlaps(tr: Tracks) -> list[str]:
     if len(pair) == 0:
         return []
     a, b = i[pair], j[pair]
-    ca = _corners(pos[a, t], yaw[a, t], half_l[a], half_w[a])
-    cb = _corners(pos[b, t], yaw[b, t], half_l[b], half_w[b])
+    ca = box_corners(pos[a, t], yaw[a, t], half_l[a], half_w[a])
+    cb = box_corners(pos[b, t], yaw[b, t], half_l[b], half_w[b])
     hit = ~_separated(ca, cb)
     return [f"agents {rows[a[k]]} and {rows[b[k]]} overlap at step {t[k]}" for k in np.flatnonzero(hit)[:3]]
 
@@ -99,7 +92,7 @@ def _on_road(tr: Tracks, moving: npt.NDArray[np.intp], raster: WorldRaster) -> l
     out = []
     for a in moving:
         steps = np.flatnonzero(tr.valid[a])
-        c = _corners(
+        c = box_corners(
             tr.positions[a, steps],
             tr.headings[a, steps],
             np.full(len(steps), tr.sizes[a, 0] / 2 - 0.3),

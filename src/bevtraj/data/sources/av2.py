@@ -47,7 +47,7 @@ import numpy as np
 
 from bevtraj.conventions import BEV_RANGE_M, CURRENT_INDEX, FUTURE_STEPS, AgentType
 from bevtraj.data.inputs import CAMERAS, LIDAR
-from bevtraj.data.schema import CameraFrame, DataError, NDArray, Scene, SensorFrame, Window
+from bevtraj.data.schema import CameraFrame, DataError, Scene, SensorFrame, Window
 from bevtraj.data.sources.av2_io import (
     POSE_COLUMNS,
     city_poses_at,
@@ -59,6 +59,7 @@ from bevtraj.data.sources.av2_io import (
 from bevtraj.data.sources.base import Source, register_source
 from bevtraj.data.sources.options import as_bool, as_choice, as_float, as_int, as_size
 from bevtraj.data.targets import track_path_length
+from bevtraj.typing import NDArray
 
 log = logging.getLogger(__name__)
 

@@ -11,11 +11,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 
 from bevtraj.data.schema import DataError
-
-NDArray = npt.NDArray[Any]
+from bevtraj.typing import NDArray
 
 POSE_COLUMNS = ("qw", "qx", "qy", "qz", "tx_m", "ty_m", "tz_m")
 

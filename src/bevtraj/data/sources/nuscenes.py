@@ -40,13 +40,14 @@ import numpy as np
 from bevtraj.conventions import BEV_RANGE_M, CAMERA_NAMES, KEYFRAME_STRIDE, AgentType
 from bevtraj.data import inputs
 from bevtraj.data.resample import interpolate_keyframes
-from bevtraj.data.schema import CameraFrame, DataError, NDArray, Scene, SensorFrame, Window
+from bevtraj.data.schema import CameraFrame, DataError, Scene, SensorFrame, Window
 from bevtraj.data.sources.av2_io import quat_to_matrix
 from bevtraj.data.sources.base import Source, register_source
 from bevtraj.data.sources.nuscenes_map import nuscenes_scene_map
 from bevtraj.data.sources.options import as_bool, as_choice, as_float, as_int
 from bevtraj.data.tags import description_tags
 from bevtraj.data.vector_map import LazySceneMap
+from bevtraj.typing import NDArray
 
 log = logging.getLogger(__name__)
 

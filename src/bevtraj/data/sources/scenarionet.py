@@ -30,13 +30,14 @@ import numpy as np
 
 from bevtraj.conventions import DT, KEYFRAME_STRIDE, PAST_STEPS, AgentType
 from bevtraj.data.safe_pickle import load_pickle
-from bevtraj.data.schema import DataError, NDArray, Scene, Window
+from bevtraj.data.schema import DataError, Scene, Window
 from bevtraj.data.sources.base import Source, register_source
 from bevtraj.data.sources.options import as_agent_types, as_bool, as_float, as_int
 from bevtraj.data.sources.scenarionet_map import parse_map_features
 from bevtraj.data.tags import metadata_tags
 from bevtraj.data.targets import select_windows
 from bevtraj.data.vector_map import LazySceneMap
+from bevtraj.typing import NDArray
 
 NUSCENES_MINI_VAL: tuple[str, ...] = ("scene-0103", "scene-0916")
 NUSCENES_MINI_TRAIN: tuple[str, ...] = (
