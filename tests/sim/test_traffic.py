@@ -98,9 +98,10 @@ def test_route_stuck_before_a_closed_turn_is_refused_not_raised() -> None:
     """Seed 39: a 42 m link lane whose only turn is closed and too short for a comfortable lane
     change; the walk now makes a tight change or gives up (None), never calls choice on nothing."""
     from bevtraj.sim import world
+    from bevtraj.sim.parameters import ROUTE_STEP
     from bevtraj.sim.raster import build_raster
     from bevtraj.sim.scenery import build_scenery
-    from bevtraj.sim.traffic import ROUTE_STEP, _build_route
+    from bevtraj.sim.traffic.routes import build_route
 
     cfg = WorldConfig.preset("demo")
     net = roads.build_network(world._rng(39, 1), cfg)
@@ -121,7 +122,7 @@ def test_route_stuck_before_a_closed_turn_is_refused_not_raised() -> None:
     built = 0
     for ln in blocked:
         for s0 in np.linspace(0, ln.length - 1, 12):
-            route = _build_route(net, closures, rng, ln, float(s0))
+            route = build_route(net, closures, rng, ln, float(s0))
             if route is None:
                 continue
             built += 1

@@ -14,6 +14,7 @@ from typing import Any
 
 from bevtraj.conventions import BEV_RANGE_M, BEV_SIZE, DT, FUTURE_STEPS, PAST_STEPS
 from bevtraj.geometry import BEVGrid
+from bevtraj.sim.parameters import EGO_MIN_SPEED, EGO_ROUTE_EXTRA_M, EGO_ROUTE_SLACK, MIN_VEHICLE_SPACING_M
 
 LAYOUTS: tuple[str, ...] = ("road", "t_junction", "cross", "double", "roundabout")
 """Road-network templates: one curved road, a T junction, a 4-way junction, two linked junctions, and
@@ -21,14 +22,6 @@ a one-way (counter-clockwise) roundabout with 3 or 4 arms."""
 ROUNDABOUT_RADIUS_LIMITS_M = (12.0, 30.0)
 """Allowed ring radii (ring lane centreline): smaller rings cannot turn a truck, larger ones leave
 the map too little room for the arms."""
-
-MIN_VEHICLE_SPACING_M = 12.0
-"""Bumper-to-bumper space a spawned vehicle needs (longest vehicle + stand-still gap)."""
-EGO_MIN_SPEED = 5.0
-"""The slowest desired speed an ego may get (m/s) to stay on a short route for the whole scene."""
-EGO_ROUTE_SLACK = 1.05
-EGO_ROUTE_EXTRA_M = 15.0
-"""An ego with desired speed v needs a route of ``v * duration * EGO_ROUTE_SLACK + EGO_ROUTE_EXTRA_M``."""
 
 
 def _check(cond: bool, message: str) -> None:
