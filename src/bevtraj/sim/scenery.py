@@ -273,6 +273,7 @@ def build_scenery(
         for i in np.sort(order):
             x, y, yaw = slots[int(i)]
             length, width = float(rng.uniform(4.0, 5.0)), float(rng.uniform(1.75, 1.95))
+            # Not geometry.wrap_angle: it differs in the last bit (worlds must not change).
             parked.append((x, y, float(np.arctan2(np.sin(yaw), np.cos(yaw))), length, width))
     # Roadside: buildings, walls, trees and hedges.
     for arm in net.arms:

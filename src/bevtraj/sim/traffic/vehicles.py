@@ -104,6 +104,7 @@ def vehicle_pose(v: Vehicle) -> NDArrayF:
     else:
         xy = r.xy[k] * (1 - f) + r.xy[k + 1] * f
         h = float(r.heading[k] * (1 - f) + r.heading[k + 1] * f)
+    # arctan2(sin, cos), not geometry.wrap_angle: they differ in the last bit (worlds must not change).
     return np.array([xy[0], xy[1], float(np.arctan2(np.sin(h), np.cos(h)))])
 
 
@@ -124,6 +125,7 @@ def vehicle_poses(vehicles: list[Vehicle], bank: RouteBank) -> NDArrayF:
         arr = bank.array
         p = arr[g] * (1 - f) + arr[g + 1] * f
         out[plain, :2] = p[:, :2]
+        # Not geometry.wrap_angle: it differs in the last bit (worlds must not change).
         out[plain, 2] = np.arctan2(np.sin(p[:, 2]), np.cos(p[:, 2]))
     return out
 
