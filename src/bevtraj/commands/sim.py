@@ -12,7 +12,7 @@ from bevtraj.errors import InputError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    from bevtraj.data.sources.sim.config import LAYOUTS, PRESETS
+    from bevtraj.sim.config import LAYOUTS, PRESETS
 
     parser = sub.add_parser("sim", help="embedded multi-sensor driving world: generate scenes, preview one")
     actions = parser.add_subparsers(dest="sim_command", metavar="ACTION")
@@ -38,8 +38,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def run_generate(args: argparse.Namespace) -> int:
-    from bevtraj.data.sources.sim.config import WorldConfig
     from bevtraj.data.sources.sim.source import SimSource
+    from bevtraj.sim.config import WorldConfig
 
     check_output_dir(args.root, "--root")
     source = SimSource(
@@ -55,8 +55,8 @@ def run_generate(args: argparse.Namespace) -> int:
 
 
 def run_preview(args: argparse.Namespace) -> int:
-    from bevtraj.data.sources.sim.config import WorldConfig
-    from bevtraj.data.sources.sim.world import build_world
+    from bevtraj.sim.config import WorldConfig
+    from bevtraj.sim.world import build_world
 
     check_output_file(args.out, "--out", (".png",))
     cfg = WorldConfig.preset(args.preset)
@@ -80,7 +80,8 @@ def draw_preview(world: object, t: int, out: Path) -> None:
     import matplotlib.pyplot as plt
 
     from bevtraj.conventions import CAMERA_NAMES, FUTURE_STEPS, PAST_STEPS, AgentType
-    from bevtraj.data.sources.sim.world import World
+    from bevtraj.geometry import box_corners
+    from bevtraj.sim.world import World
 
     assert isinstance(world, World)
     cfg = world.config
@@ -113,7 +114,7 @@ def draw_preview(world: object, t: int, out: Path) -> None:
         col = "w" if a == tr.ego else colors.get(AgentType(int(tr.types[a])), "c")
         ax.plot(p[:, 1], p[:, 0], color=col, lw=1.2)
         ax.plot(f[:, 1], f[:, 0], color=col, lw=0.8, ls="--")
-        corners = _box(tr.positions[a, t], tr.headings[a, t], tr.sizes[a, :2])
+        corners = box_corners(tr.positions[a, t], tr.headings[a, t], tr.sizes[a, 0] / 2, tr.sizes[a, 1] / 2)
         c = inv.apply_points(corners)
         ax.fill(c[:, 1], c[:, 0], color=col, alpha=0.6 if not tr.parked[a] else 0.3)
     ax.set_xlim(r, -r)
@@ -133,10 +134,3 @@ def draw_preview(world: object, t: int, out: Path) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=90)
     plt.close(fig)
-
-
-def _box(center: np.ndarray, yaw: float, size: np.ndarray) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    hl, hw = size[0] / 2, size[1] / 2
-    loc = np.array([[hl, hw], [hl, -hw], [-hl, -hw], [-hl, hw]])
-    return center + loc @ np.array([[c, s], [-s, c]])
