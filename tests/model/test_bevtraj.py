@@ -314,10 +314,17 @@ def test_presets_and_structured_config() -> None:
 
 
 @pytest.mark.slow
-def test_short_optimisation_overfits() -> None:
-    # The tiny config with fewer modes / refinement layers, so that 150 Adam steps take ~20 s on one core.
+@pytest.mark.parametrize("loss", ["tiny", "paper"])
+def test_short_optimisation_overfits(loss: str) -> None:
+    # The tiny config with fewer modes / refinement layers, so that 150 Adam steps take ~20 s on one core;
+    # with the tiny preset's own losses and with the paper's (squared goal loss).
+    from bevtraj.model.config import loss_preset
+
     torch.manual_seed(0)
-    model = BEVTraj(tiny(num_modes=4, decoder=replace(tiny().decoder, num_refine_layers=1)))
+    cfg = tiny(num_modes=4, decoder=replace(tiny().decoder, num_refine_layers=1))
+    if loss == "paper":
+        cfg = replace(cfg, loss=loss_preset("paper"))
+    model = BEVTraj(cfg)
     batch = make_batch(b=4, n=4, seed=3)  # fixed random BEV in batch.bev_features
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)
     gt = batch.agents_future[:, 0, :, :2]
@@ -333,22 +340,23 @@ def test_short_optimisation_overfits() -> None:
         if step == 0:
             first, ade0 = loss["total"].item(), ade
         last, ade1 = loss["total"].item(), ade
-    assert (first - last) / abs(first) >= 0.9, (first, last)
+    # The squared goal loss of the paper falls by its square; the tiny preset's smooth-L1 goals linearly.
+    assert (first - last) / abs(first) >= (0.9 if loss == "paper" else 0.75), (first, last)
     assert ade1 < 0.25 * ade0, (ade0, ade1)
 
 
-@pytest.mark.parametrize("loss", ["paper", "wta"])
+@pytest.mark.parametrize("loss", ["tiny", "paper", "wta"])
 def test_overfitting_makes_the_most_probable_mode_the_best_mode(loss: str) -> None:
     # Mode probabilities must learn which mode fits: after overfitting a small batch, argmax(prob)
-    # is the mode with the least ADE + FDE for most targets (the paper's posterior target and the
-    # wta cross-entropy alike).
+    # is the mode with the least ADE + FDE for most targets (the tiny preset's best-mode target, the
+    # paper's posterior target and the wta cross-entropy alike).
     from bevtraj.model.config import loss_preset
     from bevtraj.model.losses import best_mode
 
     torch.manual_seed(0)
-    cfg = replace(
-        tiny(num_modes=4, decoder=replace(tiny().decoder, num_refine_layers=1)), loss=loss_preset(loss)
-    )
+    cfg = tiny(num_modes=4, decoder=replace(tiny().decoder, num_refine_layers=1))
+    if loss != "tiny":
+        cfg = replace(cfg, loss=loss_preset(loss))
     model = BEVTraj(cfg)
     batch = make_batch(b=8, n=4, seed=5)
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)
