@@ -37,13 +37,16 @@ PAPER_STRUCTURE: tuple[str, ...] = (
 """The tiny sizes with every structural recipe switch at the paper's value."""
 
 ROWS: dict[str, tuple[str, ...]] = {
-    "paper structure and losses": PAPER_STRUCTURE,
+    "paper structure and losses": (*PAPER_STRUCTURE, "loss=paper"),
     "tiny (measured recipe)": (),
     "- normalize": ("model.normalize=false",),
     "- goal anchoring": ("model.decoder.anchor=none",),
     "- cumulative ITP": ("model.decoder.cumulative=false",),
     "- 2 Hz decoder tokens": ("model.decoder.steps_per_token=1",),
-    "+ probabilities toward the best mode": ("model.loss.mode_target=best",),
+    "- probabilities toward the best mode (posterior)": ("model.loss.mode_target=posterior",),
+    "- probability weight 30 (10)": ("model.loss.kl_weight=10",),
+    "- smooth-L1 goals (squared)": ("model.loss.goal_loss=squared",),
+    "paper losses": ("loss=paper",),
     "+ winner-takes-all loss": ("loss=wta",),
     "+ no BEV reduction": ("model.bev_reduction=none",),
 }
