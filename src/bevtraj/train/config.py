@@ -29,6 +29,7 @@ from bevtraj.errors import InputError
 from bevtraj.model.config import LOSS_RECIPES, ModelConfig, loss_preset, model_preset, resolve
 from bevtraj.model.sensor_encoder.config import SensorEncoderConfig, sensor_encoder_preset
 from bevtraj.train.checkpoint import atomic_write_text
+from bevtraj.train.derived import contradiction, set_followers
 from bevtraj.train.schedule import OptimConfig
 
 PRESETS: tuple[str, ...] = ("tiny", "paper")
@@ -290,7 +291,11 @@ def load_config(source: str | Path | None = None, overrides: Sequence[str] = ())
     except OmegaConfBaseException as err:
         raise ConfigError(f"config {where}: {_one_line(err)}") from err
     assert isinstance(cfg, ExperimentConfig)
-    return finalize(cfg, where)
+    finalize(cfg, where)
+    problem = contradiction(cfg, set_followers((file_cfg, cli_cfg)))
+    if problem is not None:  # a nested copy set by hand would otherwise be overwritten silently
+        raise ConfigError(f"config {where}: {problem}")
+    return cfg
 
 
 def _base(preset: Any, loss: Any, where: str) -> ExperimentConfig:
@@ -307,7 +312,10 @@ def _base(preset: Any, loss: Any, where: str) -> ExperimentConfig:
 
 def finalize(cfg: ExperimentConfig, where: str = "config") -> ExperimentConfig:
     """Derive the dependent values and check the ranges; returns ``cfg`` (modified in place)."""
+    # The sensor config owns the BEV's extent and channels (bevtraj.train.derived.FOLLOWERS).
     cfg.model.bev_channels = int(cfg.sensor.bev_channels)
+    cfg.model.bev_range_m = float(cfg.sensor.bev_range_m)
+    cfg.model.bev_size = int(cfg.sensor.bev_size)
     if cfg.architecture not in ARCHITECTURES:
         raise ConfigError(
             f"config {where}: architecture must be one of {', '.join(ARCHITECTURES)}, "
