@@ -370,3 +370,38 @@ def test_overfitting_makes_the_most_probable_mode_the_best_mode(loss: str) -> No
     best = best_mode(pred.trajs, batch.agents_future[:, 0, :, :2], batch.agents_future_valid[:, 0])
     agree = (pred.probs.argmax(-1) == best).sum().item()
     assert agree >= 6, (agree, pred.probs, best)
+
+
+def test_a_training_step_checks_the_batch_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    # forward checks the batch at the model's entrance; loss() on that same batch does not again,
+    # the scene encoder inside does not either, but loss() on another batch object checks it.
+    import bevtraj.model.bevtraj as bevtraj_module
+    import bevtraj.model.scene_encoder as encoder_module
+
+    calls: list[int] = []
+    original = bevtraj_module.validate_batch
+    monkeypatch.setattr(bevtraj_module, "validate_batch", lambda *a: (calls.append(1), original(*a)))
+    encoder_checks: list[int] = []
+    check = encoder_module.SceneContextEncoder.validate
+    monkeypatch.setattr(
+        encoder_module.SceneContextEncoder, "validate", lambda *a: (encoder_checks.append(1), check(*a))
+    )
+    model = BEVTraj(tiny())
+    batch = make_batch()
+    model.loss(model(batch), batch)["total"].backward()
+    assert (len(calls), len(encoder_checks)) == (1, 0)
+    other = make_batch(seed=1)
+    bad = replace(other, agents_future=other.agents_future.clone().fill_(float("nan")))
+    with pytest.raises(ValueError, match="agents_future"):
+        model.loss(model(batch), bad)
+
+
+def test_the_model_pickles_and_deep_copies_after_a_forward() -> None:
+    import copy
+    import pickle
+
+    model = BEVTraj(tiny())
+    batch = make_batch()
+    model(batch)
+    twin = pickle.loads(pickle.dumps(copy.deepcopy(model)))
+    assert torch.equal(twin.predict(batch).trajs, model.predict(batch).trajs)

@@ -10,7 +10,9 @@ rasterised ``batch.bev_labels`` (as float). With ``cfg.use_bev`` False the BEV i
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import asdict
+from typing import Any
 
 import torch
 from torch import nn
@@ -54,7 +56,13 @@ class BEVTraj(nn.Module):
             self.encoder_reduce = _reduction(cfg.bev_channels, cfg.d_model, cfg.bev_norm_groups)
             self.decoder_reduce = _reduction(cfg.bev_channels, cfg.d_model, cfg.bev_norm_groups)
         self.encoder = SceneContextEncoder(cfg.encoder)
+        self._checked: weakref.ref[Batch] | None = None
         self.decoder = IterativeDeformableDecoder(cfg)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_checked"] = None  # a weak reference neither pickles nor deep-copies
+        return state
 
     def config_dict(self) -> dict[str, object]:
         """The resolved configuration as a plain dict (for checkpoints)."""
@@ -102,6 +110,7 @@ class BEVTraj(nn.Module):
         """
         cfg = self.cfg
         validate_batch(batch, cfg.past_steps, cfg.future_steps)
+        self._checked = weakref.ref(batch)  # loss() on this same batch need not check it again
         dtype = next(self.parameters()).dtype
         enc_bev = dec_bev = frames = None
         if cfg.use_bev:
@@ -117,7 +126,7 @@ class BEVTraj(nn.Module):
                 )
             else:
                 enc_bev = dec_bev = raw.contiguous(memory_format=torch.channels_last)
-        ctx = self.encoder(batch, enc_bev, frames)
+        ctx = self.encoder.encode(batch, enc_bev, frames)  # the batch was checked above
         pose = batch.target_to_ego.to(dtype)
         out = self.decoder(
             batch.agents_past[:, 0].to(dtype),
@@ -147,8 +156,11 @@ class BEVTraj(nn.Module):
         return Prediction(out.trajs[-1], out.logits[-1].softmax(-1), out.goals, extras)
 
     def loss(self, pred: Prediction, batch: Batch) -> dict[str, torch.Tensor]:
-        """Weighted loss terms and ``total`` (see :func:`bevtraj.model.losses.bevtraj_loss`)."""
-        validate_batch(batch, self.cfg.past_steps, self.cfg.future_steps)
+        """Weighted loss terms and ``total`` (see :func:`bevtraj.model.losses.bevtraj_loss`).
+
+        A batch is checked once: here only when it is not the one the last forward checked."""
+        if self._checked is None or self._checked() is not batch:
+            validate_batch(batch, self.cfg.past_steps, self.cfg.future_steps)
         return bevtraj_loss(pred, batch, self.cfg.loss)
 
     @torch.no_grad()

@@ -155,6 +155,13 @@ class SceneContextEncoder(nn.Module):
         """
         num_maps = None if frames is None else int(frames.max()) + 1
         self.validate(batch, bev, num_maps)
+        return self.encode(batch, bev, frames)
+
+    def encode(
+        self, batch: Batch, bev: torch.Tensor | None = None, frames: torch.Tensor | None = None
+    ) -> SceneContext:
+        """:meth:`forward` without the input checks, for a caller that has made them
+        (:class:`bevtraj.model.bevtraj.BEVTraj` validates the batch once at its entrance)."""
         past = batch.agents_past
         b, n = past.shape[:2]
         step_valid = batch.agents_past_valid & batch.agent_mask[..., None]
