@@ -37,15 +37,23 @@ def _checkpoint_predictor(args: argparse.Namespace) -> Predictor:
     return CheckpointPredictor(args.checkpoint, args.device)
 
 
-def _mlp_predictor(args: argparse.Namespace) -> Predictor:
-    """The plain MLP baseline: a checkpoint of ``bevtraj train mlp`` (refused for any other model)."""
-    from bevtraj.train.predictor import CheckpointPredictor
+TRAINED_BASELINES: tuple[str, ...] = ("mlp", "hdmap")
+"""``--model`` names that are trained baselines: a checkpoint of ``bevtraj train NAME``."""
 
-    if args.checkpoint is None:
-        raise InputError("--model mlp needs --checkpoint CKPT (a run of 'bevtraj train mlp')")
-    predictor = CheckpointPredictor(args.checkpoint, args.device)
-    check_architecture(predictor, "mlp", args.checkpoint)
-    return predictor
+
+def _trained_baseline(name: str) -> PredictorFactory:
+    """The factory of ``--model NAME``: a checkpoint of ``bevtraj train NAME`` (others refused)."""
+
+    def factory(args: argparse.Namespace) -> Predictor:
+        from bevtraj.train.predictor import CheckpointPredictor
+
+        if args.checkpoint is None:
+            raise InputError(f"--model {name} needs --checkpoint CKPT (a run of 'bevtraj train {name}')")
+        predictor = CheckpointPredictor(args.checkpoint, args.device)
+        check_architecture(predictor, name, args.checkpoint)
+        return predictor
+
+    return factory
 
 
 def check_architecture(predictor: Predictor, expected: str, path: Path) -> None:
@@ -60,7 +68,8 @@ PREDICTORS: dict[str, PredictorFactory] = {
     "ctrv": lambda args: CTRV(),
     "lane_following": lambda args: LaneFollowing(),
     "checkpoint": _checkpoint_predictor,
-    "mlp": _mlp_predictor,
+    "mlp": _trained_baseline("mlp"),
+    "hdmap": _trained_baseline("hdmap"),
 }
 """``--model`` name -> factory(parsed args) -> predictor."""
 
@@ -87,7 +96,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         type=Path,
         default=None,
         metavar="CKPT",
-        help="a `bevtraj train` checkpoint (--model checkpoint; source/root/split default to its val data)",
+        help="a `bevtraj train` checkpoint (--model checkpoint, mlp or hdmap; source/root/split default "
+        "to its val data)",
     )
     parser.add_argument(
         "--source-option",
@@ -150,10 +160,10 @@ def run(args: argparse.Namespace) -> int:
         from bevtraj.train.predictor import CheckpointPredictor, checkpoint_data_defaults
 
         config = None
-        if args.model in (None, "checkpoint", "mlp"):  # read it once, for the model and its data
+        if args.model in (None, "checkpoint", *TRAINED_BASELINES):  # read it once: model and data
             trained = CheckpointPredictor(args.checkpoint, args.device)
-            if args.model == "mlp":
-                check_architecture(trained, "mlp", args.checkpoint)
+            if args.model in TRAINED_BASELINES:
+                check_architecture(trained, args.model, args.checkpoint)
             predictor, config = trained, trained.config
         source_options = checkpoint_data_defaults(args, config)
     source_options.update(parse_source_options(args.source_option))

@@ -8,7 +8,7 @@ import argparse
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser = sub.add_parser(
         "train",
-        help="train a model from a config (packaged: tiny, paper, nuscenes, av2, demo; or a YAML file)",
+        help="train a model from a config (packaged: tiny, paper, nuscenes, av2, demo, mlp, hdmap; or YAML)",
         description=(
             "Train BEVTraj. CONFIG is a packaged config name or a YAML path; key=value overrides follow "
             "(e.g. train.max_epochs=3 data.batch_size=4 train.devices=4). The resolved config is checked "

@@ -1,11 +1,14 @@
 """Experiment configuration: structured OmegaConf configs, YAML files and ``key=value`` overrides.
 
 A config file is YAML with the sections of :class:`ExperimentConfig` (``preset``, ``architecture``,
-``loss``, ``model``, ``sensor``, ``mlp``, ``data``, ``optim``, ``train``), each optional. ``preset``
-("tiny" | "paper") picks the base model and sensor-encoder sizes and ``loss`` ("paper" | "wta") the
+``loss``, ``model``, ``sensor``, ``mlp``, ``hdmap``, ``data``, ``optim``, ``train``), each optional.
+``preset`` ("tiny" | "paper") picks the base model and sensor-encoder sizes and ``loss`` ("paper" | "wta") the
 base loss recipe (default: the preset's own); the file and then the command-line overrides are merged
 on top, so an explicit ``model.loss.*`` value always wins over the recipe it starts from.
-``architecture`` is ``bevtraj`` or ``mlp`` (the plain MLP baseline, :mod:`bevtraj.baselines.mlp`).
+``architecture`` is ``bevtraj``, ``mlp`` (the plain MLP baseline, :mod:`bevtraj.baselines.mlp`) or
+``hdmap`` (the vector-map transformer, :mod:`bevtraj.baselines.hdmap`, whose section ``hdmap`` holds
+its map range ``hdmap.map_range_m``: 50 m by default, ``inf`` for the full map; only this
+architecture makes the data carry vector-map crops, :attr:`ExperimentConfig.vector_map`).
 A file may start from another one with ``extends: NAME_OR_PATH`` (packaged names: ``tiny``,
 ``paper``, ``nuscenes``, ``av2``, ``demo``). Every key and type is checked against the dataclasses
 before anything is built, so a typo is a one-line :class:`ConfigError`, never a crash mid-training.
@@ -23,8 +26,10 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from bevtraj.baselines.hdmap import HDMapConfig
 from bevtraj.baselines.mlp import MLPConfig
 from bevtraj.conventions import MAX_AGENTS
+from bevtraj.data.map_crop import VectorMapConfig
 from bevtraj.errors import InputError
 from bevtraj.model.config import LOSS_RECIPES, ModelConfig, loss_preset, model_preset, resolve
 from bevtraj.model.sensor_encoder.config import SensorEncoderConfig, sensor_encoder_preset
@@ -32,7 +37,7 @@ from bevtraj.train.checkpoint import atomic_write_text
 from bevtraj.train.schedule import OptimConfig
 
 PRESETS: tuple[str, ...] = ("tiny", "paper")
-ARCHITECTURES: tuple[str, ...] = ("bevtraj", "mlp")
+ARCHITECTURES: tuple[str, ...] = ("bevtraj", "mlp", "hdmap")
 ROOT_REQUIRED: tuple[str, ...] = ("nuscenes", "av2", "scenarionet")
 """Sources whose data lives in a user folder (``data.root`` must be set)."""
 CONFIG_FILE = "config.yaml"
@@ -169,6 +174,7 @@ class ExperimentConfig:
     model: ModelConfig = field(default_factory=lambda: model_preset("tiny"))
     sensor: SensorEncoderConfig = field(default_factory=lambda: sensor_encoder_preset("tiny"))
     mlp: MLPConfig = field(default_factory=MLPConfig)
+    hdmap: HDMapConfig = field(default_factory=HDMapConfig)
     data: DataConfig = field(default_factory=DataConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
@@ -182,6 +188,11 @@ class ExperimentConfig:
             and self.model.use_bev
             and self.sensor.reads_sensors
         )
+
+    @property
+    def vector_map(self) -> VectorMapConfig | None:
+        """The vector-map crop the samples must carry: the ``hdmap`` model's, None for the others."""
+        return self.hdmap.crop() if self.architecture == "hdmap" else None
 
     def run_dir(self) -> Path:
         return Path(self.train.out_dir) / self.train.name
@@ -317,6 +328,7 @@ def finalize(cfg: ExperimentConfig, where: str = "config") -> ExperimentConfig:
         cfg.model = resolve(cfg.model)
         cfg.sensor.validate()
         cfg.mlp.validate()
+        cfg.hdmap.validate()
     except ValueError as err:
         raise ConfigError(f"config {where}: {err}") from err
     checks: list[tuple[bool, str]] = [

@@ -308,7 +308,8 @@ def build_datamodule(cfg: ExperimentConfig) -> BEVTrajDataModule:
     """The data module of ``cfg.data``: a :class:`WindowDataset` per split of the configured source.
 
     Sensor inputs are loaded only when the model uses the BEV (the trajectory-only variant skips them);
-    windows without the inputs the model reads are selected out (:func:`model_inputs`).
+    windows without the inputs the model reads are selected out (:func:`model_inputs`); vector-map
+    crops are cut only for a model that reads them (``cfg.vector_map``: the ``hdmap`` architecture).
     """
     data = cfg.data
     source = make_source(data.source, root=data.root, **dict(data.options))
@@ -328,6 +329,7 @@ def build_datamodule(cfg: ExperimentConfig) -> BEVTrajDataModule:
             progress=cfg.train.progress_bar,
             require=require,
             memoize=data.memoize_samples,
+            vector_map=cfg.vector_map,
         )
 
     return BEVTrajDataModule(

@@ -201,12 +201,16 @@ def target_metrics(pred: Prediction, batch: Batch) -> tuple[dict[str, float], in
 
 def build_model(cfg: ExperimentConfig) -> nn.Module:
     """The model of ``cfg.architecture``: BEVTraj of ``cfg.model`` with the sensor encoder of
-    ``cfg.sensor`` (none when use_bev is off), or the MLP baseline of ``cfg.mlp``."""
+    ``cfg.sensor`` (none when use_bev is off), the MLP baseline of ``cfg.mlp`` or the HD-map
+    baseline of ``cfg.hdmap``."""
+    from bevtraj.baselines.hdmap import HDMapBaseline
     from bevtraj.baselines.mlp import MLPBaseline
     from bevtraj.model.bevtraj import BEVTraj
     from bevtraj.model.sensor_encoder import build_sensor_encoder
 
     if cfg.architecture == "mlp":
         return MLPBaseline(cfg.mlp, cfg.model.num_modes)
+    if cfg.architecture == "hdmap":
+        return HDMapBaseline(cfg.hdmap, cfg.model.num_modes)
     sensor_encoder = build_sensor_encoder(cfg.sensor) if cfg.model.use_bev else None
     return BEVTraj(cfg.model, sensor_encoder)

@@ -47,6 +47,7 @@ class CheckpointPredictor:
         uses_sensors: Whether batches need sensor inputs (False for the trajectory-only variant and
             for the ``labels`` / ``precomputed`` BEV modes).
         sensor_inputs: The inputs the model reads at "now" (windows without them are selected out).
+        vector_map: The vector-map crop the windows must carry (the ``hdmap`` architecture), or None.
         global_step: Optimizer steps of the checkpoint.
 
     Raises:
@@ -68,13 +69,19 @@ class CheckpointPredictor:
         self.model.to(self.device).eval()
         self.uses_sensors = self.config.uses_sensors
         self.sensor_inputs = model_inputs(self.config)
+        self.vector_map = self.config.vector_map
         self.global_step = int(checkpoint.get("global_step", 0))
 
     @property
     def name(self) -> str:
-        if self.config.architecture == "mlp":
-            return "mlp"
+        if self.config.architecture in ("mlp", "hdmap"):
+            return self.config.architecture
         return "bevtraj" if self.config.model.use_bev else "bevtraj-trajectory-only"
+
+    @property
+    def stats(self) -> dict[str, int]:
+        """Counts of repaired input the model keeps (the HD-map baseline's map repairs; else empty)."""
+        return dict(getattr(self.model, "stats", {}))
 
     @property
     def uses_bev(self) -> bool:
@@ -152,7 +159,12 @@ class CheckpointPredictor:
         if mode == "precomputed" and bev_features is None:
             raise DataError(f"{where}: this checkpoint reads precomputed BEV features; pass bev_features=")
         max_agents = self.config.data.max_agents
-        samples = [make_sample(scene, w, max_agents=max_agents, sensors=self.uses_sensors) for w in windows]
+        samples = [
+            make_sample(
+                scene, w, max_agents=max_agents, sensors=self.uses_sensors, vector_map=self.vector_map
+            )
+            for w in windows
+        ]
         if self.sensor_inputs:  # a LiDAR model gets no images, as in WindowDataset
             samples = [keep_sensor_inputs(sample, self.sensor_inputs) for sample in samples]
         batch = collate_samples(samples)
@@ -279,6 +291,7 @@ def dataset_for(
         sensors=predictor.uses_sensors,
         cache_size=data.cache_size,
         require=predictor.sensor_inputs,
+        vector_map=predictor.vector_map,
     )
     if max_samples is not None:
         ds = Subset(ds, range(min(max_samples, len(ds))))  # type: ignore[arg-type]
