@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from bevtraj.baselines.hdmap import HDMapBaseline, HDMapConfig
-from bevtraj.baselines.hdmap_inputs import agent_inputs, map_segments
+from bevtraj.baselines.hdmap_inputs import agent_inputs, map_points
 from bevtraj.cli import main
 from bevtraj.conventions import FUTURE_STEPS
 from bevtraj.data.collate import collate_samples
@@ -209,7 +209,7 @@ def test_single_point_polylines_are_dropped_and_counted() -> None:
     batch.map_points_valid[0, 2] = False
     batch.map_points_valid[0, 2, 4] = True  # one valid point left
     masked.map_mask[0, 2] = False
-    _, _, _, mask, stats = map_segments(batch, SMALL.map_range_m)
+    _, _, mask, stats = map_points(batch, SMALL.map_range_m)
     assert not bool(mask[0, 2]) and stats.single_point == 1
     torch.testing.assert_close(net.predict(batch).trajs, net.predict(masked).trajs)
     assert net.stats["map polylines with fewer than 2 valid points dropped"] == 1

@@ -1,13 +1,13 @@
 """A learned HD-map baseline: a compact vector-map transformer (``bevtraj train hdmap``, ``--model hdmap``).
 
 In the style of AutoBots / Wayformer, at the size of the tiny BEVTraj: every agent's 21-step history
-(all :class:`~bevtraj.conventions.AgentFeature` columns, flattened) and every map polyline piece of
-the sample's vector-map crop (:mod:`bevtraj.data.map_crop`; segments encoded point-net style and
-max-pooled, plus a map-type embedding) become D-wide tokens. ``fusion="early"`` runs one transformer
-encoder over all tokens together (Wayformer's early fusion); ``fusion="late"`` encodes agents and
-map apart and only the decoder joins them. K learned mode queries, seeded with the target's token,
-cross-attend to the scene tokens; each mode predicts per-step velocities (integrated over time, as
-the plain MLP), sigmas, rho and a logit. Trained winner-takes-all like the MLP
+(all :class:`~bevtraj.conventions.AgentFeature` columns, flattened) and every polyline piece of the
+sample's vector-map crop (:mod:`bevtraj.data.map_crop`; its P points' positions and directions,
+flattened, plus a map-type embedding) become D-wide tokens, each through an MLP. ``fusion="early"``
+runs one transformer encoder over all tokens together (Wayformer's early fusion); ``fusion="late"``
+encodes agents and map apart and only the decoder joins them. K learned mode queries, seeded with
+the target's token, cross-attend to the scene tokens; each mode predicts per-step velocities
+(integrated over time, as the plain MLP), sigmas, rho and a logit. Trained winner-takes-all like the MLP
 (:func:`bevtraj.model.losses.wta_terms`). Output: :class:`bevtraj.prediction.Prediction`, scored
 with BEVTraj's metrics.
 
@@ -26,7 +26,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from bevtraj.baselines.hdmap_inputs import SEGMENT_FEATURES, agent_inputs, map_segments
+from bevtraj.baselines.hdmap_inputs import POINT_FEATURES, agent_inputs, map_points
 from bevtraj.conventions import DT, FUTURE_STEPS, NUM_AGENT_FEATURES, PAST_STEPS
 from bevtraj.data.map_crop import VectorMapConfig
 from bevtraj.data.schema import Batch
@@ -145,8 +145,7 @@ class HDMapBaseline(nn.Module):
         self.stats: Counter[str] = Counter()
         d = cfg.hidden_dim
         self.agent_encoder = MLP(PAST_STEPS * (NUM_AGENT_FEATURES + 1), d, d, 3, nn.ReLU)
-        self.segment_encoder = MLP(SEGMENT_FEATURES, d, d, 2, nn.ReLU)
-        self.polyline_encoder = MLP(d, d, d, 2, nn.ReLU)
+        self.polyline_encoder = MLP(cfg.points_per_polyline * POINT_FEATURES, d, d, 3, nn.ReLU)
         self.map_type = nn.Embedding(len(MapType), d)
         self.modality = nn.Embedding(2, d)  # 0 = agent token, 1 = map token
         self.agent_self = _encoder(cfg)
@@ -164,14 +163,12 @@ class HDMapBaseline(nn.Module):
         dtype = self.mode_queries.dtype
         feats, agent_mask = agent_inputs(batch, self.cfg.map_range_m)
         agents = self.agent_encoder(feats.to(dtype)) + self.modality.weight[0]
-        segments, seg_ok, types, map_mask, stats = map_segments(batch, self.cfg.map_range_m)
+        points, types, map_mask, stats = map_points(batch, self.cfg.map_range_m)
         for name, count in stats.as_counts().items():
             self.stats[name] += count
-        seg = self.segment_encoder(segments.to(dtype))
-        seg = seg.masked_fill(~seg_ok[..., None], float("-inf")).amax(dim=2)
-        seg = torch.where(map_mask[..., None], seg, torch.zeros_like(seg))
         kinds = types.clamp(0, len(MapType) - 1)
-        polylines = self.polyline_encoder(seg) + self.map_type(kinds) + self.modality.weight[1]
+        polylines = self.polyline_encoder(points.flatten(2).to(dtype))
+        polylines = polylines + self.map_type(kinds) + self.modality.weight[1]
         if self.map_self is None:
             tokens = torch.cat((agents, polylines), dim=1)
             mask = torch.cat((agent_mask, map_mask), dim=1)

@@ -25,13 +25,13 @@ from bevtraj.conventions import AgentFeature
 from bevtraj.data.schema import Batch, DataError
 from bevtraj.model.scaling import MOTION_SCALE_M, agent_feature_scale
 
-SEGMENT_FEATURES = 7
-"""Per map segment: start x, y, end x, y (scaled), unit direction dx, dy, length (scaled)."""
+POINT_FEATURES = 5
+"""Per map point: x, y (scaled), unit direction of its segment dx, dy, validity."""
 
 
 @dataclass(frozen=True)
 class MapInputStats:
-    """What :func:`map_segments` repaired in one batch (counts of polyline slots and windows).
+    """What :func:`map_points` repaired in one batch (counts of polyline slots and windows).
 
     Attributes:
         nonfinite: Polylines that held NaN / inf points (those points ignored).
@@ -102,19 +102,22 @@ def agent_inputs(batch: Batch, range_m: float) -> tuple[torch.Tensor, torch.Tens
     return features, mask
 
 
-def map_segments(
+def map_points(
     batch: Batch, range_m: float
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, MapInputStats]:
-    """Segments of every map polyline slot, with the repairs of the module docstring.
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, MapInputStats]:
+    """Point features of every map polyline slot, with the repairs of the module docstring.
+
+    A point is usable when it is valid, finite and inside the range; a segment when both its ends
+    are usable; a polyline slot when it has a usable segment. Features of unusable points are zeros.
 
     Args:
         batch: The batch with its ``map_*`` crop.
         range_m: Map range (ego frame); points beyond it are invalid.
 
     Returns:
-        ``segments`` (B, M, P - 1, SEGMENT_FEATURES) (zeros where invalid), ``segment_valid``
-        (B, M, P - 1) bool, ``types`` (B, M) int64, ``mask`` (B, M) bool (slots with a valid
-        segment), and the :class:`MapInputStats`.
+        ``points`` (B, M, P, POINT_FEATURES): x, y in units of ``MOTION_SCALE_M``, the unit direction
+        of the point's segment (the segment it starts, else the one it ends), 1 for a point on a
+        usable segment; ``types`` (B, M) int64; ``mask`` (B, M) bool; the :class:`MapInputStats`.
 
     Raises:
         DataError: The batch carries no vector map.
@@ -131,17 +134,20 @@ def map_segments(
     finite = torch.isfinite(points).all(dim=-1)
     nonfinite = (slot & ~finite).any(dim=-1)
     pts = torch.where(finite[..., None], points, torch.zeros_like(points))
-    inside = in_range(to_ego(pts, batch.target_to_ego), range_m)
-    ok = slot & finite & inside
-    seg_ok = ok[..., 1:] & ok[..., :-1]
-    start, end = pts[..., :-1, :], pts[..., 1:, :]
-    delta = end - start
-    length = delta.norm(dim=-1, keepdim=True)
-    direction = delta / length.clamp(min=1e-6)
-    segments = torch.cat(
-        (start / MOTION_SCALE_M, end / MOTION_SCALE_M, direction, length / MOTION_SCALE_M), -1
+    ok = slot & finite & in_range(to_ego(pts, batch.target_to_ego), range_m)
+    seg_ok = ok[..., 1:] & ok[..., :-1]  # (B, M, P - 1)
+    delta = pts[..., 1:, :] - pts[..., :-1, :]
+    direction = torch.where(seg_ok[..., None], delta / delta.norm(dim=-1, keepdim=True).clamp(min=1e-6), 0.0)
+    zero_seg = torch.zeros_like(seg_ok[..., :1])
+    starts = torch.cat((seg_ok, zero_seg), dim=-1)  # the point starts a usable segment
+    ends = torch.cat((zero_seg, seg_ok), dim=-1)  # the point ends one
+    pad = torch.zeros_like(direction[..., :1, :])
+    heading = torch.where(
+        starts[..., None], torch.cat((direction, pad), dim=-2), torch.cat((pad, direction), dim=-2)
     )
-    segments = torch.where(seg_ok[..., None], segments, torch.zeros_like(segments))
+    on = starts | ends
+    xy = torch.where(on[..., None], pts / MOTION_SCALE_M, torch.zeros_like(pts))
+    features = torch.cat((xy, heading, on[..., None].to(pts.dtype)), dim=-1)
     mask = seg_ok.any(dim=-1)
     had = (slot & finite).any(dim=-1)
     had_inside = ok.any(dim=-1)
@@ -151,7 +157,7 @@ def map_segments(
         out_of_range=int((had & ~had_inside).sum()),
         empty_windows=int((~mask.any(dim=1)).sum()),
     )
-    return segments, seg_ok, batch.map_types, mask, stats
+    return features, batch.map_types, mask, stats
 
 
-__all__ = ["SEGMENT_FEATURES", "MapInputStats", "agent_inputs", "in_range", "map_segments", "to_ego"]
+__all__ = ["POINT_FEATURES", "MapInputStats", "agent_inputs", "in_range", "map_points", "to_ego"]
