@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Protocol, cast, runtime_checkable
 
 import torch
+from torch import nn
 
 from bevtraj.data.schema import Batch
 from bevtraj.geometry import se2_apply
@@ -151,3 +152,16 @@ def _concat_extras(values: Sequence[object]) -> object:
     if isinstance(first, list | tuple):
         return [_concat_extras([v[i] for v in values]) for i in range(len(first))]  # type: ignore[index]
     return first
+
+
+@torch.no_grad()
+def predict_in_eval(model: nn.Module, batch: Batch) -> Prediction:
+    """``model(batch)`` in eval mode without gradients; the previous train / eval mode is restored."""
+    was_training = model.training
+    model.eval()
+    try:
+        out = model(batch)
+        assert isinstance(out, Prediction)
+        return out
+    finally:
+        model.train(was_training)

@@ -23,18 +23,16 @@ from collections import Counter
 from dataclasses import dataclass
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from bevtraj.baselines.hdmap_inputs import POINT_FEATURES, agent_inputs, map_points
-from bevtraj.conventions import DT, FUTURE_STEPS, NUM_AGENT_FEATURES, PAST_STEPS
+from bevtraj.baselines.velocity_modes import velocity_prediction, wta_loss
+from bevtraj.conventions import FUTURE_STEPS, NUM_AGENT_FEATURES, PAST_STEPS
 from bevtraj.data.map_crop import VectorMapConfig
 from bevtraj.data.schema import Batch
 from bevtraj.data.vector_map import MapType
-from bevtraj.model.losses import best_mode, wta_terms
-from bevtraj.model.scaling import MOTION_SCALE_M
 from bevtraj.nn.mlp import MLP
-from bevtraj.prediction import Prediction
+from bevtraj.prediction import Prediction, predict_in_eval
 
 FUSIONS: tuple[str, ...] = ("early", "late")
 
@@ -190,39 +188,15 @@ class HDMapBaseline(nn.Module):
         out = self.head(self.norm(self.decoder(queries, memory, memory_key_padding_mask=~mask)))
         logits = out[..., 0]
         raw = out[..., 1:].reshape(b, k, FUTURE_STEPS, 5)
-        mu = (raw[..., :2] * (MOTION_SCALE_M * DT)).cumsum(dim=2)  # per-step velocities, integrated
-        sigma = F.softplus(raw[..., 2:4]) + self.cfg.sigma_min
-        rho = 0.9 * torch.tanh(raw[..., 4:5])
-        trajs = torch.cat((mu, sigma, rho), dim=-1)
-        extras: dict[str, object] = {"layer_trajs": [trajs], "layer_logits": [logits]}
-        return Prediction(trajs, logits.softmax(-1), None, extras)
+        return velocity_prediction(raw, logits, self.cfg.sigma_min)
 
     def loss(self, pred: Prediction, batch: Batch) -> dict[str, torch.Tensor]:
-        """``reg``, ``sigma``, ``cls`` (weighted) and ``total``, as the plain MLP."""
-        gt = batch.agents_future[:, 0, :, :2]
-        valid = batch.agents_future_valid[:, 0]
-        logits = pred.extras["layer_logits"]
-        assert isinstance(logits, list)
-        winner = best_mode(pred.trajs, gt, valid)
-        terms = wta_terms(pred.trajs, logits[0], gt, valid, winner, self.cfg.smooth_l1_beta)
-        cfg = self.cfg
-        out = {
-            "reg": cfg.reg_weight * terms["reg"],
-            "sigma": cfg.sigma_weight * terms["sigma"],
-            "cls": cfg.cls_weight * terms["cls"],
-        }
-        out["total"] = out["reg"] + out["sigma"] + out["cls"]
-        return out
+        """``reg``, ``sigma``, ``cls`` (weighted) and ``total`` (:func:`wta_loss`)."""
+        return wta_loss(pred, batch, self.cfg)
 
-    @torch.no_grad()
     def predict(self, batch: Batch) -> Prediction:
         """Inference in eval mode without gradients."""
-        was_training = self.training
-        self.eval()
-        try:
-            return self(batch)
-        finally:
-            self.train(was_training)
+        return predict_in_eval(self, batch)
 
 
 __all__ = ["FUSIONS", "HDMapBaseline", "HDMapConfig"]

@@ -23,7 +23,7 @@ from bevtraj.model.decoder.decoder import IterativeDeformableDecoder
 from bevtraj.model.losses import bevtraj_loss
 from bevtraj.model.scene_encoder import SceneContextEncoder
 from bevtraj.model.validate import validate_batch, validate_bev
-from bevtraj.prediction import Prediction
+from bevtraj.prediction import Prediction, predict_in_eval
 
 
 def _reduction(in_channels: int, d_model: int, groups: int) -> nn.Sequential:
@@ -163,12 +163,6 @@ class BEVTraj(nn.Module):
             validate_batch(batch, self.cfg.past_steps, self.cfg.future_steps)
         return bevtraj_loss(pred, batch, self.cfg.loss)
 
-    @torch.no_grad()
     def predict(self, batch: Batch) -> Prediction:
         """Inference: eval mode, no gradients (the previous train/eval mode is restored)."""
-        was_training = self.training
-        self.eval()
-        try:
-            return self(batch)
-        finally:
-            self.train(was_training)
+        return predict_in_eval(self, batch)
