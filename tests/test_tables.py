@@ -10,7 +10,8 @@ import pytest
 
 from bevtraj.cli import main
 from bevtraj.tables.budgets import BUDGETS, Budget
-from bevtraj.tables.specs import COMPARED, MISSING, TABLES, Results, render, required
+from bevtraj.tables.runner import CONFIG, sensor_stage
+from bevtraj.tables.specs import COMPARED, MAP_RANGES, MISSING, TABLES, VARIANTS, Results, render, required
 from bevtraj.train.config import load_config
 from bevtraj.train.schedule import WarmupCosine
 
@@ -59,11 +60,11 @@ def test_rows_come_from_the_right_slices() -> None:
     table_i = render(TABLES["I/II"], results, "provenance")
     assert "provenance" in table_i and table_i.count("\n| ") == 1 + len(COMPARED)
     assert (
-        "| BEVTraj | 1.0000 | 0.5000 | 3.0000 | 4.0000 | 0.2500 | 14 |" in table_i
+        "| BEVTraj | 1.0000 | 0.5000 | 3.0000 | 5.0000 | 0.2500 | 15 |" in table_i
     )  # 'others', not the main row
     assert "| constant velocity | 1.0000 | 0.5000 | 3.0000 | 0.0000 | 0.2500 | 10 |" in table_i
     xiii = render(TABLES["XIII"], results, "p")
-    assert "| BEVTraj | 1.0000 | 0.5000 | 3.0000 | 54.0000 | 0.2500 | 3 |" in xiii
+    assert "| BEVTraj | 1.0000 | 0.5000 | 3.0000 | 55.0000 | 0.2500 | 3 |" in xiii
     iv = render(TABLES["IV"], results, "p")
     assert "| night | BEVTraj | 1.0000 | 0.5000 | 3.0000 | 7.0000 | 0.2500 | 4 |" in iv
     assert f"| rain | MLP | {' | '.join([MISSING] * 5)} | 0 |" in iv  # no rain scene: n/a, 0 windows
@@ -72,6 +73,14 @@ def test_rows_come_from_the_right_slices() -> None:
     assert f"| constant velocity (E2E) | {MISSING} |" in iii
     x = render(TABLES["X"], results, "p")
     assert "| BEVTraj | before matching | 2.5000 |" in x and "| BEVTraj | after matching | 1.5000 |" in x
+    assert "| HD map (50 m) | 1.0000 | 0.5000 | 3.0000 | 3.0000 | 0.2500 | 13 |" in table_i
+    assert "HD map" not in x  # Table X: only the models that predict every agent of a frame
+    for i, key in enumerate(MAP_RANGES):
+        results.window[key] = {"slices": {"others": _part(20.0 + i, 5)}}
+    xi = render(TABLES["XI/XII"], results, "p")
+    assert "| HD map (30 m) | 1.0000 | 0.5000 | 3.0000 | 20.0000 | 0.2500 | 5 |" in xi
+    assert "| HD map (100 m) | 1.0000 | 0.5000 | 3.0000 | 22.0000 | 0.2500 | 5 |" in xi
+    assert "| BEVTraj | 1.0000 | 0.5000 | 3.0000 | 5.0000 | 0.2500 | 15 |" in xi
     results.num_modes.update(bevtraj=6, modes_64=64)
     assert "| 6 (default) |" in render(TABLES["VI"], results, "p") and "| 64 |" in render(
         TABLES["VI"], results, "p"
@@ -112,6 +121,31 @@ def test_smoke_run_writes_the_tables(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert json.loads((out / "results.json").read_text())["steps"] == payload["steps"]
     assert main(["tables", "--out", str(out), "--tables", "XI"]) == 2
     assert "unknown table(s) XI" in capsys.readouterr().err
+
+
+def test_hdmap_variants_train_at_their_map_range() -> None:
+    ranges = {k: load_config(CONFIG, list(VARIANTS[k].overrides)).hdmap.map_range_m for k in MAP_RANGES}
+    assert ranges == {"hdmap_30": 30.0, "hdmap": 50.0, "hdmap_100": 100.0}
+    assert all(load_config(CONFIG, list(VARIANTS[k].overrides)).architecture == "hdmap" for k in MAP_RANGES)
+
+
+def test_sensor_variants_share_one_frozen_pretrained_encoder(tmp_path: Path) -> None:
+    configs = {
+        k: load_config(CONFIG, list(VARIANTS[k].overrides)) for k in ("mlp", "trajectory_only", "bevtraj")
+    }
+    models, extra = sensor_stage(configs, [], tmp_path)
+    assert models == ["bevtraj"]
+    assert extra == [
+        f"train.sensor_init={tmp_path / 'pretrain' / 'sensor_pretrain.ckpt'}",
+        "train.freeze_sensor=true",
+    ]
+    cfg = load_config(CONFIG, [*VARIANTS["bevtraj"].overrides, *extra])
+    assert cfg.train.freeze_sensor and cfg.train.sensor_init == extra[0].split("=", 1)[1]
+    # A value the caller set is never replaced; a label-raster BEV reads no sensors.
+    assert sensor_stage(configs, ["train.freeze_sensor=false"], tmp_path) == (["bevtraj"], [])
+    assert sensor_stage(configs, ["train.sensor_init=/x.ckpt"], tmp_path) == (["bevtraj"], [])
+    labels = {"bevtraj": load_config(CONFIG, ["sensor.mode=labels"])}
+    assert sensor_stage(labels, [], tmp_path) == ([], [])
 
 
 def test_budget_fields() -> None:

@@ -24,19 +24,17 @@ from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
+from bevtraj.train.sensor_stage import (
+    PretrainPlan,
+    frozen_sensor_overrides,
+    pretrain_checkpoint,
+    pretrain_sensor_encoder,
+)
+
+DEFAULT_PRETRAIN: Final = PretrainPlan()
 PAPER_COLUMNS: tuple[str, ...] = ("minADE5", "minADE10", "minFDE1", "minFDE10", "MissRate")
-PRETRAIN_FILE = "sensor_pretrain.ckpt"
-
-
-@dataclass(frozen=True)
-class PretrainPlan:
-    """Sensor-encoder pre-training of the demo (map segmentation on the train split's frames)."""
-
-    epochs: int = 1
-    batch_size: int = 4
-    lr: float = 2e-3
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -98,7 +96,7 @@ def run_comparison(
     progress: bool = True,
     *,
     mlp_config: str = "mlp",
-    pretrain: PretrainPlan = PretrainPlan(),
+    pretrain: PretrainPlan = DEFAULT_PRETRAIN,
     upper_bound: bool = False,
     bevtraj_overrides: Sequence[str] = (),
     mlp_overrides: Sequence[str] = (),
@@ -141,7 +139,7 @@ def run_comparison(
         "train.overwrite=true",  # a demo re-run retrains its own runs (training refuses that otherwise)
         *overrides,
     ]
-    sensor_ckpt = out / "pretrain" / PRETRAIN_FILE
+    sensor_ckpt = pretrain_checkpoint(out)
     # Every config is built (and so checked) before any work starts.
     quiet = ["train.progress_bar=false"] if parallel else []  # one progress bar on screen: the sensor lane's
     configs = {
@@ -156,8 +154,7 @@ def run_comparison(
                 *base,
                 *bevtraj_overrides,
                 "train.name=bevtraj",
-                f"train.sensor_init={sensor_ckpt}",
-                "train.freeze_sensor=true",
+                *frozen_sensor_overrides(sensor_ckpt),
             ],
         ),
     }
@@ -273,32 +270,6 @@ def train_runs(items: Sequence[tuple[str, Any]]) -> dict[str, RunSummary]:
         done[label] = RunSummary(Path(result.run_dir), last, int(result.global_step), seconds)
         print(f"== {label}: {result.global_step} steps in {seconds:.0f} s ==", flush=True)
     return done
-
-
-def pretrain_sensor_encoder(cfg: Any, path: Path, plan: PretrainPlan, progress: bool) -> dict[str, float]:
-    """Pre-train ``cfg.sensor`` on map segmentation of the train split's frames; returns val IoU."""
-    from bevtraj.train.pretrain import PretrainConfig, frame_loader, pretrain
-
-    data = cfg.data
-    loaders = [
-        frame_loader(
-            data.source,
-            data.root,
-            split,
-            plan.batch_size,
-            shuffle=split == data.train_split,
-            seed=cfg.train.seed,
-            source_options=dict(data.options),
-            mode=cfg.sensor.mode,
-            progress=progress,
-        )
-        for split in (data.train_split, data.val_split)
-    ]
-    pre = PretrainConfig(encoder=cfg.sensor, epochs=plan.epochs, lr=plan.lr, seed=cfg.train.seed)
-    print(f"\n== pre-training the sensor encoder ({plan.epochs} epochs of {plan.batch_size}) ==", flush=True)
-    result = pretrain(pre, loaders[0], loaders[1], out=path, progress=progress)
-    last = result.history[-1]
-    return {k[len("val_") :]: float(v) for k, v in last.items() if k.startswith("val_")}
 
 
 class _Clock:

@@ -1,14 +1,18 @@
 """Train the models the chosen tables need, evaluate them, write the tables (``bevtraj tables``).
 
 1. Generates the embedded world of the budget (``DIR/world``; reused when present).
-2. Trains every model a chosen table needs with :func:`bevtraj.train.trainer.fit` on the packaged
+2. Pre-trains the sensor encoder once on the train split's frames (the demo's first stage,
+   :mod:`bevtraj.train.sensor_stage`; reused when present), so that every BEVTraj variant that reads
+   sensors trains on top of it with the encoder kept fixed, as the demo does. Overrides that set
+   ``train.sensor_init`` or ``train.freeze_sensor`` themselves turn this off.
+3. Trains every model a chosen table needs with :func:`bevtraj.train.trainer.fit` on the packaged
    ``demo`` config plus the budget's and the model's overrides (``DIR/runs/<budget>-seed<seed>/<model>``);
    a run whose ``last.ckpt`` already holds the budget is resumed, i.e. not trained again (after
    changing extra overrides, use a fresh ``DIR``).
-3. Scores each model on the whole val split, once per evaluation it needs: per window (the
+4. Scores each model on the whole val split, once per evaluation it needs: per window (the
    ``paper`` protocol, the ego added as a target, per-tag slices) and scene-level (``scene``: the
    joint worlds; ``occupancy``: GT-hist and E2E with the tracking-error model seeded by ``seed``).
-4. Writes ``DIR/tables.md`` (every table with its command, budget and seed), ``DIR/table_<n>.md``
+5. Writes ``DIR/tables.md`` (every table with its command, budget and seed), ``DIR/table_<n>.md``
    per table and ``DIR/results.json`` (the raw results).
 """
 
@@ -23,6 +27,12 @@ from typing import Any
 
 from bevtraj.tables.budgets import Budget
 from bevtraj.tables.specs import OCCUPANCY, SCENE, TABLES, VARIANTS, WINDOW, Results, render, required
+from bevtraj.train.sensor_stage import (
+    PretrainPlan,
+    frozen_sensor_overrides,
+    pretrain_checkpoint,
+    pretrain_sensor_encoder,
+)
 
 CONFIG = "demo"
 """The packaged training config every model starts from (the demo's recipe)."""
@@ -77,6 +87,14 @@ def generate_tables(
         *budget.overrides(seed),
         *overrides,
     ]
+    order = sorted(needs, key=list(VARIANTS).index)
+    # Every config is built (and so checked) before any work starts.
+    configs = {k: load_config(CONFIG, _variant_overrides(base, k)) for k in order if VARIANTS[k].trained}
+    run_root = out / "runs" / f"{budget.name}-seed{seed}"
+    sensor_models, frozen = sensor_stage(configs, overrides, run_root)
+    if frozen:
+        configs.update({k: load_config(CONFIG, _variant_overrides(base, k, frozen)) for k in sensor_models})
+
     timings: dict[str, float] = {}
     clock = time.monotonic()
     reference = load_config(CONFIG, [*base, "train.name=bevtraj"])
@@ -85,13 +103,19 @@ def generate_tables(
     for split in (data.train_split, data.val_split):
         source.prepare(split)
     timings["world"] = round(time.monotonic() - clock, 1)
+    if frozen:
+        clock = time.monotonic()
+        checkpoint = pretrain_checkpoint(run_root)
+        if not checkpoint.is_file():
+            pretrain_sensor_encoder(configs[sensor_models[0]], checkpoint, PretrainPlan(), progress)
+        timings["sensor_pretrain"] = round(time.monotonic() - clock, 1)
 
     results = Results()
     steps: dict[str, int] = {}
-    for key in sorted(needs, key=list(VARIANTS).index):
+    for key in order:
         variant = VARIANTS[key]
         start = time.monotonic()
-        predictor, num_modes, steps[key] = _predictor(variant.key, [*base, *variant.overrides], progress)
+        predictor, num_modes, steps[key] = _predictor(key, configs.get(key))
         results.num_modes[key] = num_modes
         what = needs[key]
         if WINDOW in what:
@@ -112,6 +136,13 @@ def generate_tables(
         "",
         f"{budget.describe()}; {budget.purpose}. Table VII (decoder runtime): benchmarks/decoder_runtime.py.",
     ]
+    if frozen:
+        header += [
+            "",
+            f"The BEVTraj variants that read sensors ({', '.join(sensor_models)}) train on top of one "
+            f"sensor encoder pre-trained for {PretrainPlan().epochs} epoch of map segmentation on the "
+            "train frames and kept fixed (train.freeze_sensor=true), as `bevtraj demo` does.",
+        ]
     (out / "tables.md").write_text("\n\n".join(["\n".join(header), *rendered.values()]) + "\n")
     payload = {
         "budget": budget.name,
@@ -128,11 +159,31 @@ def generate_tables(
     return {"tables": rendered, "results": results, "steps": steps, "timings_s": timings}
 
 
-def _predictor(key: str, overrides: list[str], progress: bool) -> tuple[Any, int, int]:
+_SENSOR_STAGE_KEYS = frozenset({"train.sensor_init", "train.freeze_sensor"})
+
+
+def sensor_stage(
+    configs: dict[str, Any], overrides: Sequence[str], run_root: Path
+) -> tuple[list[str], list[str]]:
+    """(models that read sensors, the overrides that put them on the shared frozen pre-trained encoder).
+
+    No overrides when no model reads sensors, or when the caller's ``overrides`` set
+    ``train.sensor_init`` / ``train.freeze_sensor`` (a value the caller set is never replaced).
+    """
+    models = [k for k, cfg in configs.items() if cfg.uses_sensors]
+    if not models or any(o.split("=", 1)[0].strip() in _SENSOR_STAGE_KEYS for o in overrides):
+        return models, []
+    return models, frozen_sensor_overrides(pretrain_checkpoint(run_root))
+
+
+def _variant_overrides(base: list[str], key: str, extra: Sequence[str] = ()) -> list[str]:
+    return [*base, *VARIANTS[key].overrides, *extra, f"train.name={key}"]
+
+
+def _predictor(key: str, cfg: Any) -> tuple[Any, int, int]:
     """(predictor, K, optimizer steps): an untrained baseline, or the model trained at the budget."""
     from bevtraj.baselines import CTRV, ConstantVelocity
     from bevtraj.train.checkpoint import CheckpointError
-    from bevtraj.train.config import load_config
     from bevtraj.train.predictor import CheckpointPredictor
     from bevtraj.train.trainer import fit
 
@@ -141,7 +192,6 @@ def _predictor(key: str, overrides: list[str], progress: bool) -> tuple[Any, int
         return ConstantVelocity(), 1, 0
     if variant.baseline == "ctrv":
         return CTRV(), 1, 0
-    cfg = load_config(CONFIG, [*overrides, f"train.name={key}"])
     print(f"\n[tables] training {variant.label} ({cfg.train.max_steps} steps)", flush=True)
     result = fit(cfg)
     if result.last_checkpoint is None:

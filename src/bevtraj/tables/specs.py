@@ -1,7 +1,8 @@
 """Which models each of the paper's tables needs, and how its rows and columns read.
 
 Models (:data:`VARIANTS`): the untrained baselines (constant velocity, CTRV), the plain MLP
-(``architecture=mlp``), the trajectory-only BEVTraj (``model.use_bev=false``), BEVTraj itself
+(``architecture=mlp``), the learned HD-map baseline (``architecture=hdmap``) at three map
+ranges, the trajectory-only BEVTraj (``model.use_bev=false``), BEVTraj itself
 (the ``demo`` config: the tiny model) and its ablations, each a set of config overrides. Results
 (:class:`Results`) hold, per model, the per-window evaluation (``paper`` protocol, the ego added as
 a target) and the scene-level one (``scene`` / ``occupancy``) where a table needs it. Rows over
@@ -43,6 +44,11 @@ class Variant:
         return self.baseline is None
 
 
+def _hdmap(range_m: int) -> tuple[str, ...]:
+    """The HD-map baseline's overrides (no BEV to share, so no frame grouping)."""
+    return ("architecture=hdmap", f"hdmap.map_range_m={range_m}", "data.group_by_frame=false")
+
+
 VARIANTS: dict[str, Variant] = {
     v.key: v
     for v in (
@@ -57,10 +63,18 @@ VARIANTS: dict[str, Variant] = {
         Variant("ref_ego", "BEVTraj, ego-centric SGCP references", ("model.sgcp_reference=ego",)),
         Variant("ref_target", "BEVTraj, target-centric SGCP references", ("model.sgcp_reference=target",)),
         Variant("no_positional_keys", "BEVTraj, no positional keys", ("model.positional_keys=false",)),
+        Variant("hdmap_30", "HD map (30 m)", _hdmap(30)),
+        Variant("hdmap", "HD map (50 m)", _hdmap(50)),
+        Variant("hdmap_100", "HD map (100 m)", _hdmap(100)),
     )
 }
-COMPARED: tuple[str, ...] = ("cv", "ctrv", "mlp", "trajectory_only", "bevtraj")
-"""The models of the comparison tables (the baselines the project has, then BEVTraj)."""
+SCENE_COMPARED: tuple[str, ...] = ("cv", "ctrv", "mlp", "trajectory_only", "bevtraj")
+"""The models of the scene-level comparison (Table X): those that predict every agent of a frame."""
+COMPARED: tuple[str, ...] = ("cv", "ctrv", "mlp", "hdmap", "trajectory_only", "bevtraj")
+"""The models of the per-window comparison tables: the baselines the project has (the learned HD-map
+baseline with the paper's fair +-50 m map around the ego), then BEVTraj."""
+MAP_RANGES: tuple[str, ...] = ("hdmap_30", "hdmap", "hdmap_100")
+"""The HD-map baseline at the paper's three map ranges (Tables XI / XII)."""
 
 
 @dataclass
@@ -187,12 +201,16 @@ def _table_ix(results: Results) -> list[Row]:
 
 def _table_x(results: Results) -> list[Row]:
     rows = []
-    for key in COMPARED:
+    for key in SCENE_COMPARED:
         scene = results.scene.get(key, {}).get("protocols", {}).get("scene", {})
         for worlds, name in (("independent", "before matching"), ("matched", "after matching")):
             metrics = scene.get(worlds, {})
             rows.append([VARIANTS[key].label, name, *[fmt(metrics.get(c)) for c in SCENE_COLUMNS]])
     return rows
+
+
+def _table_xi(results: Results) -> list[Row]:
+    return _others(results, (*MAP_RANGES, "bevtraj"), lambda k: [VARIANTS[k].label])
 
 
 def _table_xiii(results: Results) -> list[Row]:
@@ -243,7 +261,9 @@ TABLES: dict[str, TableSpec] = {
             _needs(("no_pre_encoder", "no_sgcp", "bevtraj"), WINDOW),
             ["Method", "Pre-Encoder", "SGCP", *PAPER_HEADER, "windows"],
             _table_v,
-            "The paper's MTR rows need a map-based model, which the project does not have.",
+            "The paper's MTR rows (its Pre-Encoder and SGCP in an HD-map model) have no counterpart "
+            "here: the project's HD-map baseline (Tables I/II, XI/XII) is a compact vector-map "
+            "transformer, not MTR.",
         ),
         TableSpec(
             "VI",
@@ -272,10 +292,21 @@ TABLES: dict[str, TableSpec] = {
             "X",
             "Multi-world (S = 6) scene-level prediction, every agent of each frame, before and after "
             "the paper's matching",
-            _needs(COMPARED, SCENE),
+            _needs(SCENE_COMPARED, SCENE),
             ["Model", "Worlds", "AvgMinADE6 ↓", "AvgMinFDE6 ↓", "ActorMR ↓", "NodeCR ↓", "ActorCR ↓"],
             _table_x,
             "Single-mode predictors (constant velocity, CTRV) repeat their one mode in every world.",
+        ),
+        TableSpec(
+            "XI/XII",
+            "The HD-map baseline with its map restricted to 30, 50 and 100 m around the ego, beside "
+            "BEVTraj (no map)",
+            _needs((*MAP_RANGES, "bevtraj"), WINDOW),
+            ["Method", *PAPER_HEADER, "windows"],
+            _table_xi,
+            "One model per range, trained and scored with that range (bevtraj.baselines.hdmap, "
+            "key hdmap.map_range_m); the paper's Tables XI / XII compare AutoBots, MTR, Wayformer "
+            "and DeMo this way on nuScenes and Argoverse 2.",
         ),
         TableSpec(
             "XIII",
