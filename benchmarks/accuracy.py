@@ -1,7 +1,8 @@
 """Accuracy benchmark: the demo's comparison on a larger world, by steps (about 55 min, 2 CPU cores).
 
 Generates a larger embedded world (300 train / 60 val scenes), pre-trains the sensor encoder for one
-epoch of its frames, trains the plain MLP (6,000 steps of 32), the trajectory-only BEVTraj and
+epoch of its frames, trains the plain MLP (6,000 steps of 32), the HD-map baseline (map within
++-50 m of the ego, 3,000 steps of 32), the trajectory-only BEVTraj and
 BEVTraj (LiDAR + cameras, the pre-trained encoder kept fixed) for 1,500 steps of 16 each, with the
 demo's recipe, and BEVTraj on the ground-truth label raster as its BEV (the upper bound of what a
 perfect segmentation would give), then scores them beside constant velocity and CTRV on the held-out
@@ -41,6 +42,12 @@ MLP: tuple[str, ...] = (
     f"optim.schedule_steps={MLP_STEPS}",
     "train.val_every_n_steps=500",
 )
+HDMAP_STEPS = 3000
+HDMAP: tuple[str, ...] = (
+    f"train.max_steps={HDMAP_STEPS}",
+    f"optim.schedule_steps={HDMAP_STEPS}",
+    "train.val_every_n_steps=500",
+)
 TARGETS: tuple[tuple[str, str, float], ...] = (
     ("minFDE10", "constant velocity", 0.25),
     ("minFDE10", "trajectory-only", 0.75),
@@ -63,6 +70,7 @@ def main() -> int:
         upper_bound=True,
         bevtraj_overrides=BEVTRAJ,
         mlp_overrides=MLP,
+        hdmap_overrides=HDMAP,
     )
     scores = payload["scores"]
     bev = scores["BEVTraj"]
@@ -71,9 +79,10 @@ def main() -> int:
         ratio = bev[metric] / scores[other][metric]
         verdict = "met" if ratio <= target else "NOT met"
         print(f"  {metric} BEVTraj / {other} = {ratio:.3f} (target <= {target:.2f}: {verdict})")
-    for metric in ("minFDE1", "minFDE10"):
-        verdict = "ahead" if bev[metric] < scores["MLP"][metric] else "NOT ahead"
-        print(f"  {metric} BEVTraj {bev[metric]:.3f} vs MLP {scores['MLP'][metric]:.3f}: {verdict}")
+    for other in [k for k in scores if k == "MLP" or k.startswith("HD map")]:
+        for metric in ("minFDE1", "minFDE10"):
+            verdict = "ahead" if bev[metric] < scores[other][metric] else "NOT ahead"
+            print(f"  {metric} BEVTraj {bev[metric]:.3f} vs {other} {scores[other][metric]:.3f}: {verdict}")
     best = min(scores, key=lambda name: scores[name]["MissRate"])
     print(f"  lowest Miss Rate: {best} ({scores[best]['MissRate']:.3f})")
     return 0

@@ -25,11 +25,12 @@ def test_demo_trains_every_model_for_its_steps_and_writes_the_report(tmp_path: P
         pretrain=PretrainPlan(epochs=1),
         bevtraj_overrides=steps,
         mlp_overrides=("train.max_steps=3", "optim.schedule_steps=3", "optim.warmup_steps=1"),
+        hdmap_overrides=("train.max_steps=3", "optim.schedule_steps=3", "optim.warmup_steps=1"),
     )
     scores = payload["scores"]
-    assert list(scores) == ["constant velocity", "CTRV", "MLP", "trajectory-only", "BEVTraj"]
-    assert {b["steps"] for k, b in payload["budgets"].items() if k != "MLP"} == {2}
-    assert payload["budgets"]["MLP"]["steps"] == 3
+    assert list(scores) == ["constant velocity", "CTRV", "MLP", "HD map (50 m)", "trajectory-only", "BEVTraj"]
+    assert {b["steps"] for k, b in payload["budgets"].items() if k not in ("MLP", "HD map (50 m)")} == {2}
+    assert payload["budgets"]["MLP"]["steps"] == payload["budgets"]["HD map (50 m)"]["steps"] == 3
     for row in scores.values():
         assert row["num_scored"] > 0 and 0.0 <= row["MissRate"] <= 1.0 and row["minFDE1"] >= row["minFDE10"]
     written = json.loads((tmp_path / "results.json").read_text())

@@ -3,7 +3,8 @@
 1. generates the world's train and val splits (cached under ``--out``; reused when present),
 2. pre-trains the sensor encoder on BEV map segmentation (the paper's first stage),
 3. trains, each for a fixed number of optimizer steps (the same seed gives the same table on any
-   machine): the plain MLP (``mlp`` config), the trajectory-only BEVTraj and BEVTraj (LiDAR + cameras,
+   machine): the plain MLP (``mlp`` config), the HD-map baseline (``hdmap`` config: map within
+   +-50 m of the ego), the trajectory-only BEVTraj and BEVTraj (LiDAR + cameras,
    the pre-trained encoder kept fixed), the two BEVTraj variants with the same recipe,
 4. scores them beside constant velocity and CTRV on the held-out val split (the paper's columns),
 5. writes the table (results.md / results.json), the learning curves (learning_curves.csv / .png),
@@ -54,6 +55,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--mlp-config", default="mlp", help="MLP baseline training config (default: the packaged mlp)"
     )
     parser.add_argument(
+        "--hdmap-config",
+        default="hdmap",
+        help="HD-map baseline training config (default: the packaged hdmap); 'none' drops that row",
+    )
+    parser.add_argument(
         "overrides", nargs="*", metavar="key=value", help="overrides of the training configs (every model)"
     )
     parser.add_argument("--plots", type=int, default=6, metavar="N", help="prediction PNGs to write")
@@ -80,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
             args.plots,
             not args.no_progress,
             mlp_config=args.mlp_config,
+            hdmap_config=None if args.hdmap_config == "none" else args.hdmap_config,
             pretrain=PretrainPlan(epochs=args.pretrain_epochs),
         )
         return 0
@@ -96,10 +103,12 @@ def run_comparison(
     progress: bool = True,
     *,
     mlp_config: str = "mlp",
+    hdmap_config: str | None = "hdmap",
     pretrain: PretrainPlan = DEFAULT_PRETRAIN,
     upper_bound: bool = False,
     bevtraj_overrides: Sequence[str] = (),
     mlp_overrides: Sequence[str] = (),
+    hdmap_overrides: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Generate the world, pre-train the sensor encoder, train every model, score, plot, report.
 
@@ -110,10 +119,13 @@ def run_comparison(
         plots: Number of prediction PNGs.
         progress: Show progress bars.
         mlp_config: The MLP baseline's training config.
+        hdmap_config: The HD-map baseline's training config (the "HD map (50 m)" row: map within
+            +-50 m of the ego), or None for no HD-map row.
         pretrain: The sensor-encoder pre-training plan.
         upper_bound: Also train BEVTraj on the ground-truth label raster (``sensor.mode=labels``).
         bevtraj_overrides: Overrides of the BEVTraj configs only (both variants, the upper bound).
         mlp_overrides: Overrides of the MLP config only.
+        hdmap_overrides: Overrides of the HD-map config only.
 
     Returns:
         The results.json payload (scores per model with the paper's columns, steps, timings).
@@ -144,6 +156,7 @@ def run_comparison(
     quiet = ["train.progress_bar=false"] if parallel else []  # one progress bar on screen: the sensor lane's
     configs = {
         "MLP": load_config(mlp_config, [*base, *mlp_overrides, "train.name=mlp", *quiet]),
+        **_hdmap_row(hdmap_config, [*base, *hdmap_overrides, "train.name=hdmap", *quiet]),
         "trajectory-only": load_config(
             config,
             [*base, *bevtraj_overrides, "train.name=trajectory_only", "model.use_bev=false", *quiet],
@@ -240,6 +253,17 @@ def run_comparison(
     (out / "results.json").write_text(json.dumps(payload, indent=2) + "\n")
     print(f"\nwrote {out / 'results.md'}, {out / 'results.json'} and {len(pngs)} PNGs in {out / 'plots'}")
     return payload
+
+
+def _hdmap_row(config: str | None, overrides: list[str]) -> dict[str, Any]:
+    """``{"HD map (50 m)": its config}`` (the label states the map range), or {} without a config."""
+    from bevtraj.train.config import load_config
+
+    if config is None:
+        return {}
+    cfg = load_config(config, overrides)
+    reach = cfg.hdmap.map_range_m
+    return {f"HD map ({reach:g} m)" if math.isfinite(reach) else "HD map (full map)": cfg}
 
 
 @dataclass(frozen=True)
@@ -370,7 +394,11 @@ def _plots(
 
     if count <= 0:
         return []
-    ds = WindowDataset(source, split, sensors=True, max_agents=cfg.data.max_agents)
+    # The HD-map baseline reads vector-map crops: the pictured windows carry them when it is drawn.
+    maps = [p.vector_map for p in predictors.values() if getattr(p, "vector_map", None) is not None]
+    ds = WindowDataset(
+        source, split, sensors=True, max_agents=cfg.data.max_agents, vector_map=maps[0] if maps else None
+    )
     picks = np.unique(np.linspace(0, len(ds) - 1, count).round().astype(int)).tolist()
     batch = collate_samples([ds[i] for i in picks])
     preds = {name: p.predict(batch) for name, p in predictors.items() if hasattr(p, "config")}
