@@ -2,8 +2,9 @@
 # steps (never a wall-clock budget: the same seed gives the same table on any machine).
 # The demo trains this twice, BEVTraj (LiDAR + cameras; the sensor encoder pre-trained on map
 # segmentation and kept fixed) and the trajectory-only variant (model.use_bev=false), with the same
-# recipe, plus the plain MLP of mlp.yaml and the HD-map baseline of hdmap.yaml; about 15 minutes on two CPU cores in all (the runs without
-# sensors train in a second process beside the sensor lane, one thread each).
+# recipe, plus the plain MLP of mlp.yaml and the HD-map baseline of hdmap.yaml; about 15 minutes on
+# two CPU cores in all (the runs without sensors train in a second process beside the sensor lane,
+# one thread each).
 extends: tiny
 data:
   root: demo_out/world
