@@ -1,10 +1,10 @@
-"""``bevtraj tables``: the paper's tables I/II, III, IV, V, VI, VIII, IX, X and XIII on the embedded world.
+"""``bevtraj tables``: the paper's tables I/II, III-VI, VIII-X, XI/XII and XIII on the embedded world.
 
-Trains every model the tables need (constant velocity and CTRV need none; the MLP, the
-trajectory-only variant, BEVTraj and its ablations train with the demo recipe for the budget's
+Trains every model the tables need (constant velocity and CTRV need none; the MLP, the HD-map
+baseline, the trajectory-only variant, BEVTraj and its ablations train with the demo recipe for the budget's
 optimizer steps), scores them on the held-out split and writes Markdown tables with the paper's
 columns, each stating the command, the budget and the seed (see :mod:`bevtraj.tables.runner`).
-Budgets (``--budget``): smoke (the pipeline in about a minute), demo (about 15 minutes on two CPU
+Budgets (``--budget``): smoke (the pipeline in about a minute), demo (806 s measured on two CPU
 cores), accuracy (900 steps per model). Table VII is ``benchmarks/decoder_runtime.py``.
 """
 
