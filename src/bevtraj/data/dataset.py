@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import warnings
-from collections import Counter, OrderedDict
+from collections import Counter
 from collections.abc import Collection
 from typing import Any
 
@@ -17,6 +17,7 @@ from bevtraj.data.sources.base import Source
 from bevtraj.data.targets import ego_windows
 from bevtraj.data.vector_map import scene_map_of
 from bevtraj.data.windows import make_sample
+from bevtraj.lru import LRUCache
 from bevtraj.progress import progress as progress_bar
 
 
@@ -65,8 +66,7 @@ class WindowDataset(Dataset[Sample]):
         memoize: bool = False,
         vector_map: VectorMapConfig | None = None,
     ) -> None:
-        if cache_size < 1:
-            raise ValueError(f"cache_size must be >= 1, got {cache_size}")
+        self._cache: LRUCache[str, Scene] = LRUCache(cache_size, name="cache_size")
         unknown = sorted(set(require) - set(INPUTS))
         if unknown:
             raise ValueError(f"require: unknown inputs {unknown}; known: {', '.join(INPUTS)}")
@@ -74,10 +74,8 @@ class WindowDataset(Dataset[Sample]):
         self.split = split
         self.max_agents = max_agents
         self.sensors = sensors
-        self.cache_size = cache_size
         self.require = frozenset(require)
         self.vector_map = vector_map
-        self._cache: OrderedDict[str, Scene] = OrderedDict()
         self._samples: dict[int, Sample] | None = {} if memoize else None
         self.windows: list[Window] = []
         self.skipped: list[str] = []
@@ -158,18 +156,19 @@ class WindowDataset(Dataset[Sample]):
 
     def _load(self, name: str) -> Scene:
         scene = self._cache.get(name)
-        if scene is not None:
-            self._cache.move_to_end(name)
-            return scene
-        scene = self.source.load_scene(name)
-        self._cache[name] = scene
-        while len(self._cache) > self.cache_size:
-            self._cache.popitem(last=False)
+        if scene is None:
+            scene = self.source.load_scene(name)
+            self._cache.put(name, scene)
         return scene
+
+    @property
+    def cache_size(self) -> int:
+        """Number of scenes kept in memory."""
+        return self._cache.capacity
 
     def __getstate__(self) -> dict[str, Any]:
         # DataLoader workers get the index, not the parent's cached scenes.
         state = self.__dict__.copy()
-        state["_cache"] = OrderedDict()
+        state["_cache"] = LRUCache(self.cache_size)
         state["_samples"] = None if self._samples is None else {}
         return state

@@ -9,12 +9,11 @@ would compute again.
 
 from __future__ import annotations
 
-from collections import OrderedDict
-
 import torch
 from torch import nn
 
 from bevtraj.data.schema import Batch
+from bevtraj.lru import LRUCache
 
 FrameKey = tuple[str, int]
 
@@ -27,12 +26,14 @@ class FrozenBEVCache:
     """
 
     def __init__(self, capacity: int) -> None:
-        if capacity < 1:
-            raise ValueError(f"FrozenBEVCache: capacity must be >= 1, got {capacity}")
-        self.capacity = capacity
-        self._maps: OrderedDict[FrameKey, torch.Tensor] = OrderedDict()
+        self._maps: LRUCache[FrameKey, torch.Tensor] = LRUCache(capacity, name="FrozenBEVCache: capacity")
         self.hits = 0
         self.misses = 0
+
+    @property
+    def capacity(self) -> int:
+        """Frames kept."""
+        return self._maps.capacity
 
     def __len__(self) -> int:
         return len(self._maps)
@@ -43,10 +44,7 @@ class FrozenBEVCache:
         keys = [(s, int(t)) for s, t in zip(batch.scenes, batch.time_indices, strict=True)]
         if len(keys) != batch.batch_size:
             raise ValueError("FrozenBEVCache: the batch has no scene / time metadata for every sample")
-        cached = [self._maps.get(k) for k in keys]
-        for key, value in zip(keys, cached, strict=True):
-            if value is not None:
-                self._maps.move_to_end(key)
+        cached = [self._maps.get(k) for k in keys]  # a hit is now the most recently used
         missing = sum(c is None for c in cached)
         self.hits += len(keys) - missing
         self.misses += missing
@@ -54,12 +52,6 @@ class FrozenBEVCache:
             fresh = encoder(batch)
             for i, key in enumerate(keys):
                 if cached[i] is None:
-                    self._put(key, fresh[i].detach().clone())  # a copy: not a view of the whole batch
+                    self._maps.put(key, fresh[i].detach().clone())  # a copy: not a view of the whole batch
             return fresh
         return torch.stack([c for c in cached if c is not None])
-
-    def _put(self, key: FrameKey, value: torch.Tensor) -> None:
-        self._maps[key] = value
-        self._maps.move_to_end(key)
-        while len(self._maps) > self.capacity:
-            self._maps.popitem(last=False)

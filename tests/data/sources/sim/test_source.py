@@ -11,6 +11,7 @@ from bevtraj.conventions import FUTURE_STEPS, PAST_STEPS, AgentType
 from bevtraj.data.schema import DataError
 from bevtraj.data.sources.base import make_source
 from bevtraj.data.sources.sim.scene import sensor_frame
+from bevtraj.lru import LRUCache
 from bevtraj.sim.world import build_world
 
 
@@ -75,7 +76,7 @@ def test_decoded_frames_are_shared_by_loads_bounded_and_fresh_after_a_rewrite(
 ) -> None:
     from bevtraj.data.sources.sim import cache
 
-    monkeypatch.setattr(cache, "_decoded", type(cache._decoded)())
+    monkeypatch.setattr(cache, "_decoded", LRUCache(cache.DECODED_FRAMES))
     reads: list[int] = []
     original = cache._LazySensors._read
 
@@ -87,7 +88,7 @@ def test_decoded_frames_are_shared_by_loads_bounded_and_fresh_after_a_rewrite(
     first, second = source.load_scene("sim-train-00000"), source.load_scene("sim-train-00000")
     steps = list(first.sensors)
     assert first.sensors[steps[0]] is second.sensors[steps[0]] and reads == [steps[0]]  # decoded once
-    monkeypatch.setattr(cache, "DECODED_FRAMES", 1)
+    monkeypatch.setattr(cache._decoded, "capacity", 1)
     other = source.load_scene("sim-train-00001")
     other.sensors[steps[0]]
     assert len(cache._decoded) == 1  # the LRU bound holds

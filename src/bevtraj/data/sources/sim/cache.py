@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import os
 import zipfile
-from collections import OrderedDict
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any, Final
@@ -22,6 +21,7 @@ from bevtraj.conventions import DT
 from bevtraj.data.inputs import CAMERAS, LIDAR
 from bevtraj.data.schema import CameraFrame, DataError, Scene, SensorFrame
 from bevtraj.data.vector_map import LazySceneMap, lanes_map
+from bevtraj.lru import LRUCache
 from bevtraj.sim.config import WorldConfig
 
 
@@ -66,7 +66,7 @@ def encode_scene(scene: Scene, index: int) -> dict[str, np.ndarray]:
 DECODED_FRAMES: Final = 2048
 """Decoded sensor frames kept per process (LRU; about 270 kB each at the demo preset)."""
 
-_decoded: OrderedDict[tuple[str, int, str, int], SensorFrame] = OrderedDict()
+_decoded: LRUCache[tuple[str, int, str, int], SensorFrame] = LRUCache(DECODED_FRAMES)
 
 
 class _LazySensors(Mapping[int, SensorFrame]):
@@ -95,11 +95,8 @@ class _LazySensors(Mapping[int, SensorFrame]):
         key = (*self._key, t)
         frame = _decoded.get(key)
         if frame is None:
-            frame = _decoded[key] = self._read(t)
-            while len(_decoded) > DECODED_FRAMES:
-                _decoded.popitem(last=False)
-        else:
-            _decoded.move_to_end(key)
+            frame = self._read(t)
+            _decoded.put(key, frame)
         return frame
 
     def _read(self, t: int) -> SensorFrame:
