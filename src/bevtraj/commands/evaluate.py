@@ -18,13 +18,16 @@ import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from bevtraj.baselines import CTRV, ConstantVelocity, LaneFollowing
 from bevtraj.checks import check_output_file, device, int_at_least
 from bevtraj.data.sources.base import make_source, parse_source_options, source_names
 from bevtraj.errors import InputError
 from bevtraj.prediction import Predictor
+
+if TYPE_CHECKING:
+    from bevtraj.train.config import ExperimentConfig
 
 PredictorFactory = Callable[[argparse.Namespace], Predictor]
 
@@ -157,7 +160,7 @@ def run(args: argparse.Namespace) -> int:
     source_options: dict[str, Any] = {}
     predictor: Predictor | None = None
     if args.checkpoint is not None:
-        from bevtraj.train.predictor import CheckpointPredictor, checkpoint_data_defaults
+        from bevtraj.train.predictor import CheckpointPredictor
 
         config = None
         if args.model in (None, "checkpoint", *TRAINED_BASELINES):  # read it once: model and data
@@ -226,6 +229,43 @@ def run(args: argparse.Namespace) -> int:
         atomic_write_text(args.json, json.dumps(results, indent=2) + "\n")
         print(f"wrote {args.json}", file=sys.stderr)
     return 0
+
+
+def checkpoint_data_defaults(
+    args: argparse.Namespace, config: ExperimentConfig | None = None
+) -> dict[str, Any]:
+    """Fill ``bevtraj evaluate --checkpoint`` arguments from the checkpoint's data config.
+
+    Sets ``args.model = "checkpoint"`` when unset, and ``args.source`` / ``args.root`` /
+    ``args.split`` (the validation split) when they were not given.
+
+    Args:
+        args: The parsed ``evaluate`` arguments.
+        config: The checkpoint's configuration when it was read already (else it is read here).
+
+    Returns:
+        The source options to build it with (the checkpoint's, when its source is used).
+
+    Raises:
+        CheckpointError: When the checkpoint cannot be read.
+    """
+    if config is None:
+        from bevtraj.train.checkpoint import checkpoint_config, read_checkpoint
+        from bevtraj.train.config import from_dict
+
+        checkpoint = read_checkpoint(args.checkpoint)
+        config = from_dict(checkpoint_config(checkpoint, args.checkpoint), str(args.checkpoint))
+    data = config.data
+    if args.model is None:
+        args.model = "checkpoint"
+    same = args.source is None or args.source == data.source
+    if args.source is None:
+        args.source = data.source
+    if same and args.root is None and data.root is not None:
+        args.root = Path(data.root)
+    if args.split is None:
+        args.split = data.val_split if same else None
+    return dict(data.options) if same else {}
 
 
 def tracking_model(items: list[str]) -> Any:

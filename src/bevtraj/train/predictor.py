@@ -7,7 +7,6 @@ The checkpoint carries its resolved configuration, so the model is rebuilt exact
 
 from __future__ import annotations
 
-import argparse
 import io
 from collections.abc import Sequence
 from pathlib import Path
@@ -398,37 +397,3 @@ def read_predictions(path: str | Path) -> dict[str, np.ndarray]:
         if out[name].shape != shape:
             raise DataError(f"predictions {path}: {name} has shape {out[name].shape}, expected {shape}")
     return out
-
-
-def checkpoint_data_defaults(
-    args: argparse.Namespace, config: ExperimentConfig | None = None
-) -> dict[str, Any]:
-    """Fill ``bevtraj evaluate --checkpoint`` arguments from the checkpoint's data config.
-
-    Sets ``args.model = "checkpoint"`` when unset, and ``args.source`` / ``args.root`` /
-    ``args.split`` (the validation split) when they were not given.
-
-    Args:
-        args: The parsed ``evaluate`` arguments.
-        config: The checkpoint's configuration when it was read already (else it is read here).
-
-    Returns:
-        The source options to build it with (the checkpoint's, when its source is used).
-
-    Raises:
-        CheckpointError: When the checkpoint cannot be read.
-    """
-    if config is None:
-        checkpoint = read_checkpoint(args.checkpoint)
-        config = from_dict(checkpoint_config(checkpoint, args.checkpoint), str(args.checkpoint))
-    data = config.data
-    if args.model is None:
-        args.model = "checkpoint"
-    same = args.source is None or args.source == data.source
-    if args.source is None:
-        args.source = data.source
-    if same and args.root is None and data.root is not None:
-        args.root = Path(data.root)
-    if args.split is None:
-        args.split = data.val_split if same else None
-    return dict(data.options) if same else {}
