@@ -69,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
     from bevtraj.data.sources.base import parse_source_options
     from bevtraj.model.sensor_encoder import SensorEncoderConfig, sensor_encoder_preset
     from bevtraj.model.sensor_encoder.seg_head import CLASS_NAMES
-    from bevtraj.train.pretrain import PretrainConfig, frame_loader, plot_history, plot_prediction, pretrain
+    from bevtraj.train.pretrain import PretrainConfig, frame_loader, predict_first_sample, pretrain
+    from bevtraj.viz.pretrain import plot_history, plot_prediction
 
     out = check_pretrain_out(args.out, args.overwrite)
     base = OmegaConf.structured(sensor_encoder_preset(args.preset))
@@ -117,7 +118,8 @@ def run(args: argparse.Namespace) -> int:
     result = pretrain(cfg, train, val, out=out, device=args.device, on_epoch=report)
     curve_path, sample_path = plot_paths(out)
     curve = plot_history(result.history, curve_path)
-    sample = plot_prediction(result.model, next(iter(val)).to(args.device), sample_path)
+    labels, probs = predict_first_sample(result.model, next(iter(val)).to(args.device))
+    sample = plot_prediction(labels, probs, result.model.encoder.grid.range_m, sample_path)
     print(f"checkpoint {out}\nplots {curve} {sample}")
     return 0
 

@@ -379,57 +379,13 @@ def frame_loader(
     )
 
 
-def plot_history(history: list[dict[str, float]], path: str | Path) -> Path:
-    """PNG of the training loss and the per-class validation IoU per epoch."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    epochs = [h["epoch"] for h in history]
-    fig, (ax_loss, ax_iou) = plt.subplots(1, 2, figsize=(10, 4))
-    ax_loss.plot(epochs, [h["train_loss"] for h in history], "o-", label="train")
-    ax_loss.plot(epochs, [h["val_loss"] for h in history], "o-", label="val")
-    ax_loss.set(xlabel="epoch", ylabel="loss", title="segmentation loss")
-    ax_loss.legend()
-    for name in (*CLASS_NAMES, "mean_iou"):
-        ax_iou.plot(epochs, [h[f"val_{name}"] for h in history], "o-", label=name)
-    ax_iou.set(xlabel="epoch", ylabel="IoU", title="validation IoU", ylim=(0, 1))
-    ax_iou.legend()
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
-
-
 @torch.no_grad()
-def plot_prediction(model: SegmentationModel, batch: Batch, path: str | Path, threshold: float = 0.5) -> Path:
-    """PNG: per class, the label raster and the predicted probability of the first sample (forward up)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+def predict_first_sample(model: SegmentationModel, batch: Batch) -> tuple[np.ndarray, np.ndarray]:
+    """The label raster and the predicted probabilities of the batch's first sample, each (C, H, W)
+    on the model's grid, with the model put in eval mode (:func:`bevtraj.viz.pretrain.plot_prediction`
+    draws them)."""
     model.eval()
     logits = model(batch)
     probs = torch.sigmoid(logits[0]).cpu().numpy()
     labels = labels_to_grid(_labels(batch), logits.shape[-1])[0].cpu().numpy()
-    fig, axes = plt.subplots(2, len(CLASS_NAMES), figsize=(3 * len(CLASS_NAMES), 6))
-    r = model.encoder.grid.range_m
-    extent = (r, -r, -r, r)  # columns run y = +R -> -R, rows x = +R -> -R (BEVGrid layout)
-    for c, name in enumerate(CLASS_NAMES):
-        axes[0, c].imshow(labels[c], vmin=0, vmax=1, cmap="gray", extent=extent)
-        axes[0, c].set_title(f"label: {name}")
-        axes[1, c].imshow(probs[c], vmin=0, vmax=1, cmap="magma", extent=extent)
-        axes[1, c].contour(
-            probs[c] >= threshold, levels=[0.5], colors="c", linewidths=0.5, extent=(r, -r, r, -r)
-        )
-        axes[1, c].set_title(f"predicted: {name}")
-    for ax in axes.ravel():
-        ax.set(xlabel="y (m)", ylabel="x (m)")
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return labels, probs

@@ -5,13 +5,28 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from sensor_encoder_helpers import synthetic_road_batch
 
 from bevtraj.model.sensor_encoder import sensor_encoder_preset
-from bevtraj.model.sensor_encoder.seg_head import BEVSegHead, iou_counts, iou_from_counts, labels_to_grid
-from bevtraj.train.pretrain import PretrainConfig, load_pretrained_encoder, pretrain, read_pretrain_checkpoint
+from bevtraj.model.sensor_encoder.seg_head import (
+    CLASS_NAMES,
+    BEVSegHead,
+    iou_counts,
+    iou_from_counts,
+    labels_to_grid,
+)
+from bevtraj.train.pretrain import (
+    PretrainConfig,
+    build_segmentation_model,
+    load_pretrained_encoder,
+    predict_first_sample,
+    pretrain,
+    read_pretrain_checkpoint,
+)
+from bevtraj.viz.pretrain import plot_history, plot_prediction
 
 
 def test_iou_matches_a_hand_computation() -> None:
@@ -109,3 +124,25 @@ def test_missing_labels_and_bad_checkpoints_are_reported(tmp_path: Path) -> None
     torch.save({"weights": 1}, bad)
     with pytest.raises(DataError, match="not a sensor-encoder pre-training checkpoint"):
         read_pretrain_checkpoint(bad)
+
+
+def test_the_first_sample_is_predicted_in_eval_mode_and_both_pictures_are_drawn(tmp_path: Path) -> None:
+    from bevtraj.data.schema import DataError
+
+    cfg = PretrainConfig(encoder=sensor_encoder_preset("tiny", mode="lidar"), head_channels=8)
+    model = build_segmentation_model(cfg)
+    batch = synthetic_road_batch(2, points=500)
+    labels, probs = predict_first_sample(model, batch)
+    size = model.encoder.grid.size
+    assert not model.training and labels.shape == probs.shape == (len(CLASS_NAMES), size, size)
+    assert batch.bev_labels is not None
+    np.testing.assert_array_equal(labels, labels_to_grid(batch.bev_labels, size)[0].numpy())
+    assert ((probs >= 0) & (probs <= 1)).all()
+    picture = plot_prediction(labels, probs, model.encoder.grid.range_m, str(tmp_path / "pred.png"))
+    assert picture == tmp_path / "pred.png" and picture.read_bytes()[:4] == b"\x89PNG"
+    row = {"train_loss": 0.5, "val_loss": 0.4, "val_mean_iou": 0.3, **{f"val_{n}": 0.3 for n in CLASS_NAMES}}
+    curve = plot_history([{"epoch": 1.0, **row}, {"epoch": 2.0, **row}], tmp_path / "curve.png")
+    assert curve.read_bytes()[:4] == b"\x89PNG"
+    batch.bev_labels = None
+    with pytest.raises(DataError, match="needs BEV labels"):
+        predict_first_sample(model, batch)
