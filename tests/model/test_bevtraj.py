@@ -376,7 +376,7 @@ def test_a_training_step_checks_the_batch_once(monkeypatch: pytest.MonkeyPatch) 
     # forward checks the batch at the model's entrance; loss() on that same batch does not again,
     # the scene encoder inside does not either, but loss() on another batch object checks it.
     import bevtraj.model.bevtraj as bevtraj_module
-    import bevtraj.model.scene_encoder as encoder_module
+    import bevtraj.model.scene_encoder.encoder as encoder_module
 
     calls: list[int] = []
     original = bevtraj_module.validate_batch

@@ -21,7 +21,7 @@ from bevtraj.data.schema import Batch
 from bevtraj.model.config import ModelConfig, resolve
 from bevtraj.model.decoder.decoder import IterativeDeformableDecoder
 from bevtraj.model.losses import bevtraj_loss
-from bevtraj.model.scene_encoder import SceneContextEncoder
+from bevtraj.model.scene_encoder.encoder import SceneContextEncoder
 from bevtraj.model.validate import validate_batch, validate_bev
 from bevtraj.prediction import Prediction, predict_in_eval
 

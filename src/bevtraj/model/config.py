@@ -41,7 +41,7 @@ from dataclasses import dataclass, field, replace
 
 from bevtraj.conventions import BEV_RANGE_M, BEV_SIZE, FUTURE_STEPS, PAST_STEPS, BEVClass
 from bevtraj.geometry import BEVGrid
-from bevtraj.model.encoder_config import BDAConfig, EncoderConfig, encoder_preset
+from bevtraj.model.scene_encoder.config import BDAConfig, EncoderConfig, encoder_preset
 from bevtraj.nn.global_attention import BEV_ATTENTIONS
 
 SGCP_REFERENCES: tuple[str, ...] = ("ego", "target", "both")

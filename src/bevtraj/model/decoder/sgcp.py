@@ -20,10 +20,10 @@ from torch import nn
 
 from bevtraj.conventions import DT, AgentFeature
 from bevtraj.geometry import se2_apply, se2_apply_inverse, se2_rotate
-from bevtraj.model.bda import BEVDeformableAggregation
 from bevtraj.model.config import ModelConfig
 from bevtraj.model.decoder.anchor import constant_velocity_end, current_velocity
 from bevtraj.model.scaling import MOTION_SCALE_M, output_scale
+from bevtraj.model.scene_encoder.bda import BEVDeformableAggregation
 from bevtraj.nn.mlp import MLP
 from bevtraj.nn.positional import sine_embedding
 

@@ -17,12 +17,12 @@ from torch import nn
 from bevtraj.conventions import AgentFeature
 from bevtraj.data.schema import Batch
 from bevtraj.geometry import se2_apply_inverse
-from bevtraj.model.bda import BEVDeformableAggregation
-from bevtraj.model.dense_future import DenseFuture
-from bevtraj.model.encoder_config import EncoderConfig
-from bevtraj.model.pointnet import PointNetEncoder
-from bevtraj.model.pre_encoder import PreEncoder
 from bevtraj.model.scaling import output_scale
+from bevtraj.model.scene_encoder.bda import BEVDeformableAggregation
+from bevtraj.model.scene_encoder.config import EncoderConfig
+from bevtraj.model.scene_encoder.dense_future import DenseFuture
+from bevtraj.model.scene_encoder.pointnet import PointNetEncoder
+from bevtraj.model.scene_encoder.pre_encoder import PreEncoder
 from bevtraj.nn.local_attention import LocalSelfAttention
 from bevtraj.nn.mlp import MLP
 from bevtraj.nn.positional import sine_embedding

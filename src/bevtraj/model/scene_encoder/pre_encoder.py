@@ -11,8 +11,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from bevtraj.model.encoder_config import EncoderConfig
 from bevtraj.model.scaling import agent_feature_scale
+from bevtraj.model.scene_encoder.config import EncoderConfig
 from bevtraj.nn.positional import time_encoding
 
 

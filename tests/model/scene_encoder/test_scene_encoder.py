@@ -9,8 +9,8 @@ import torch
 from bevtraj.conventions import FUTURE_STEPS, NUM_AGENT_FEATURES, PAST_STEPS, AgentFeature
 from bevtraj.data.schema import Batch
 from bevtraj.geometry import SE2
-from bevtraj.model.encoder_config import BDAConfig, EncoderConfig, encoder_preset
-from bevtraj.model.scene_encoder import SceneContextEncoder, last_valid_position
+from bevtraj.model.scene_encoder.config import BDAConfig, EncoderConfig, encoder_preset
+from bevtraj.model.scene_encoder.encoder import SceneContextEncoder, last_valid_position
 
 D = 16
 

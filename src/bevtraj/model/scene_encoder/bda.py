@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from bevtraj.model.encoder_config import BDAConfig
+from bevtraj.model.scene_encoder.config import BDAConfig
 from bevtraj.nn.deformable_attention import DeformableAttention
 from bevtraj.nn.mlp import MLP
 from bevtraj.nn.positional import sine_embedding

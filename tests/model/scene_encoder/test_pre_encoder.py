@@ -6,9 +6,9 @@ import numpy as np
 import torch
 
 from bevtraj.conventions import NUM_AGENT_FEATURES, PAST_STEPS
-from bevtraj.model.encoder_config import EncoderConfig
-from bevtraj.model.pointnet import PointNetEncoder, masked_max
-from bevtraj.model.pre_encoder import PreEncoder
+from bevtraj.model.scene_encoder.config import EncoderConfig
+from bevtraj.model.scene_encoder.pointnet import PointNetEncoder, masked_max
+from bevtraj.model.scene_encoder.pre_encoder import PreEncoder
 
 
 def cfg(**kw: object) -> EncoderConfig:

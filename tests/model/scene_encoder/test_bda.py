@@ -8,8 +8,8 @@ import math
 import pytest
 import torch
 
-from bevtraj.model.bda import BEVDeformableAggregation
-from bevtraj.model.encoder_config import BDAConfig
+from bevtraj.model.scene_encoder.bda import BEVDeformableAggregation
+from bevtraj.model.scene_encoder.config import BDAConfig
 
 
 def tiny(**kw: object) -> BDAConfig:
