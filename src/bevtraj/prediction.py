@@ -7,15 +7,105 @@ same trajectories and goals in the dataset's world frame and the ego (BEV) frame
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol, cast, runtime_checkable
+from typing import Protocol, TypeVar, runtime_checkable
 
 import torch
 from torch import nn
 
 from bevtraj.data.schema import Batch
 from bevtraj.geometry import se2_apply
+
+_T = TypeVar("_T")
+_TensorFn = Callable[[torch.Tensor], torch.Tensor]
+
+
+def _map_list(fn: _TensorFn, values: list[torch.Tensor]) -> list[torch.Tensor]:
+    return [fn(v) for v in values]
+
+
+def _map_opt(fn: _TensorFn, value: torch.Tensor | None) -> torch.Tensor | None:
+    return None if value is None else fn(value)
+
+
+@dataclass(frozen=True)
+class SamplingLocations:
+    """Deformable-attention sampling locations of BEVTraj, ego-frame metres (for plots).
+
+    Attributes:
+        encoder_bda: Per encoder-BDA layer (B, Nm, heads, points, 2) (empty without BEV / BDA).
+        sgcp_bda: Per SGCP decoder-BDA layer (B, Nq, heads, points, 2) (empty without SGCP or BEV).
+        itp: (B, K, heads, points, 2) ITP sampling locations, or None without BEV.
+        itr: Per ITR layer (B, K, T', heads, points, 2), T' = T / steps_per_token (empty without BEV).
+    """
+
+    encoder_bda: list[torch.Tensor] = field(default_factory=list)
+    sgcp_bda: list[torch.Tensor] = field(default_factory=list)
+    itp: torch.Tensor | None = None
+    itr: list[torch.Tensor] = field(default_factory=list)
+
+    def map_tensors(self, fn: _TensorFn) -> SamplingLocations:
+        """The same locations with ``fn`` applied to every tensor (e.g. a move to the CPU)."""
+        return SamplingLocations(
+            encoder_bda=_map_list(fn, self.encoder_bda),
+            sgcp_bda=_map_list(fn, self.sgcp_bda),
+            itp=_map_opt(fn, self.itp),
+            itr=_map_list(fn, self.itr),
+        )
+
+
+@dataclass(frozen=True)
+class PredictionAux:
+    """Auxiliary outputs of a learned predictor: per-layer outputs (for the loss) and where the
+    model looked (for plots). Every tensor is batch-first (B, ...); a field a model does not
+    produce is None (an empty list for the per-layer lists of :class:`SamplingLocations`).
+
+    Attributes:
+        layer_trajs: Per decoder stage (BEVTraj: ITP, then each ITR layer; baselines: one)
+            (B, K, T, 5) trajectories; the last is ``Prediction.trajs``.
+        layer_logits: Per stage (B, K) mode logits.
+        goal_fde: (B, K) predicted final displacement error of each SGCP goal, or None.
+        dense_future: (B, N, T, 4) target-frame x, y, vx, vy of every agent (the dense
+            prediction head), or None.
+        references: (B, K, 2) ITP reference points (goals or anchors), target frame, or None.
+        sgcp_token_positions: (B, Nq, 2) SGCP decoder-BDA token positions, target frame, or None.
+        encoder_bda_positions: (B, Nm, 2) encoder BDA token positions, target frame, or None.
+        locations: Deformable sampling locations (ego metres), or None.
+    """
+
+    layer_trajs: list[torch.Tensor] | None = None
+    layer_logits: list[torch.Tensor] | None = None
+    goal_fde: torch.Tensor | None = None
+    dense_future: torch.Tensor | None = None
+    references: torch.Tensor | None = None
+    sgcp_token_positions: torch.Tensor | None = None
+    encoder_bda_positions: torch.Tensor | None = None
+    locations: SamplingLocations | None = None
+
+    def map_tensors(self, fn: _TensorFn) -> PredictionAux:
+        """The same outputs with ``fn`` applied to every tensor (e.g. a move to the CPU, a slice)."""
+        return PredictionAux(
+            layer_trajs=None if self.layer_trajs is None else _map_list(fn, self.layer_trajs),
+            layer_logits=None if self.layer_logits is None else _map_list(fn, self.layer_logits),
+            goal_fde=_map_opt(fn, self.goal_fde),
+            dense_future=_map_opt(fn, self.dense_future),
+            references=_map_opt(fn, self.references),
+            sgcp_token_positions=_map_opt(fn, self.sgcp_token_positions),
+            encoder_bda_positions=_map_opt(fn, self.encoder_bda_positions),
+            locations=None if self.locations is None else self.locations.map_tensors(fn),
+        )
+
+
+def require_aux(value: _T | None, name: str) -> _T:
+    """``value`` (the field ``name`` of a prediction's aux), or a ValueError naming it when None.
+
+    Raises:
+        ValueError: The prediction lacks the field (``aux`` None or the field None).
+    """
+    if value is None:
+        raise ValueError(f"Prediction.aux lacks {name!r} (None), needed by the loss")
+    return value
 
 
 @dataclass
@@ -26,13 +116,14 @@ class Prediction:
         trajs: (B, K, FUTURE_STEPS, 5) mu_x, mu_y, sigma_x, sigma_y, rho per step.
         probs: (B, K) mode probabilities, each row sums to 1.
         goals: (B, K, 2) goal candidates, or None for predictors without goals.
-        extras: Per-layer outputs (for the loss) and deformable sampling locations (for plots).
+        aux: Per-layer outputs (for the loss) and deformable sampling locations (for plots), or
+            None for predictors without them (see :class:`PredictionAux`).
     """
 
     trajs: torch.Tensor
     probs: torch.Tensor
     goals: torch.Tensor | None = None
-    extras: dict[str, object] = field(default_factory=dict)
+    aux: PredictionAux | None = None
 
     @property
     def num_modes(self) -> int:
@@ -87,7 +178,7 @@ def in_world(pred: Prediction, batch: Batch) -> WorldPrediction:
         batch: The batch it was made from.
 
     Returns:
-        The :class:`WorldPrediction` (tensors on the CPU; extras kept as they are).
+        The :class:`WorldPrediction` (tensors on the CPU; aux kept as it is).
     """
     trajs = pred.trajs.detach().cpu()
     means = trajs[..., :2].double()
@@ -98,7 +189,7 @@ def in_world(pred: Prediction, batch: Batch) -> WorldPrediction:
         trajs=trajs,
         probs=pred.probs.detach().cpu(),
         goals=None if pred.goals is None else pred.goals.detach().cpu(),
-        extras=pred.extras,
+        aux=pred.aux,
         trajs_world=se2_apply(world, means),
         goals_world=se2_apply(world, goals),
         trajs_ego=se2_apply(ego, means),
@@ -110,10 +201,10 @@ def in_world(pred: Prediction, batch: Batch) -> WorldPrediction:
 
 
 def concat_predictions(parts: Sequence[WorldPrediction]) -> WorldPrediction:
-    """Join the predictions of consecutive batches along B (extras too: tensors, lists, dicts).
+    """Join the predictions of consecutive batches along B (their aux too, tensor by tensor).
 
     Args:
-        parts: At least one prediction, each with the same K, T and extras layout.
+        parts: At least one prediction, each with the same K, T and aux layout.
 
     Returns:
         One :class:`WorldPrediction` of all their targets, in order.
@@ -131,7 +222,7 @@ def concat_predictions(parts: Sequence[WorldPrediction]) -> WorldPrediction:
         trajs=cat("trajs"),
         probs=cat("probs"),
         goals=goals,
-        extras=cast(dict[str, object], _concat_extras([p.extras for p in parts])),
+        aux=_concat_aux([p.aux for p in parts]),
         trajs_world=cat("trajs_world"),
         goals_world=cat("goals_world"),
         trajs_ego=cat("trajs_ego"),
@@ -142,16 +233,55 @@ def concat_predictions(parts: Sequence[WorldPrediction]) -> WorldPrediction:
     )
 
 
-def _concat_extras(values: Sequence[object]) -> object:
-    """Concatenate batch-first tensors, element-wise lists and key-wise dicts; keep anything else."""
-    first = values[0]
-    if isinstance(first, torch.Tensor):
-        return torch.cat([cast(torch.Tensor, v).detach().cpu() for v in values])
-    if isinstance(first, dict):
-        return {k: _concat_extras([v[k] for v in values]) for k in first}  # type: ignore[index]
-    if isinstance(first, list | tuple):
-        return [_concat_extras([v[i] for v in values]) for i in range(len(first))]  # type: ignore[index]
-    return first
+def _concat_aux(values: Sequence[PredictionAux | None]) -> PredictionAux | None:
+    """Concatenate each field's batch-first tensors (detached, on the CPU) along B; a field (or
+    the whole aux) missing in the first part is missing in the result."""
+    if values[0] is None:
+        return None
+    parts = _present(values, "aux")
+    locations = (
+        _present([p.locations for p in parts], "locations") if parts[0].locations is not None else None
+    )
+    return PredictionAux(
+        layer_trajs=_cat_list([p.layer_trajs for p in parts], "layer_trajs"),
+        layer_logits=_cat_list([p.layer_logits for p in parts], "layer_logits"),
+        goal_fde=_cat([p.goal_fde for p in parts], "goal_fde"),
+        dense_future=_cat([p.dense_future for p in parts], "dense_future"),
+        references=_cat([p.references for p in parts], "references"),
+        sgcp_token_positions=_cat([p.sgcp_token_positions for p in parts], "sgcp_token_positions"),
+        encoder_bda_positions=_cat([p.encoder_bda_positions for p in parts], "encoder_bda_positions"),
+        locations=None
+        if locations is None
+        else SamplingLocations(
+            encoder_bda=_cat_layers([v.encoder_bda for v in locations]),
+            sgcp_bda=_cat_layers([v.sgcp_bda for v in locations]),
+            itp=_cat([v.itp for v in locations], "locations.itp"),
+            itr=_cat_layers([v.itr for v in locations]),
+        ),
+    )
+
+
+def _present(values: Sequence[_T | None], name: str) -> list[_T]:
+    """``values``, checked to be all set (the parts of one prediction have the same aux layout)."""
+    out = [v for v in values if v is not None]
+    if len(out) != len(values):
+        raise ValueError(f"concat_predictions: {name} is set in some parts but not in others")
+    return out
+
+
+def _cat(values: Sequence[torch.Tensor | None], name: str) -> torch.Tensor | None:
+    if values[0] is None:
+        return None
+    return torch.cat([v.detach().cpu() for v in _present(values, name)])
+
+
+def _cat_layers(values: Sequence[list[torch.Tensor]]) -> list[torch.Tensor]:
+    """Per-layer tensors, each layer concatenated along B (the first part sets the layers)."""
+    return [torch.cat([v[i].detach().cpu() for v in values]) for i in range(len(values[0]))]
+
+
+def _cat_list(values: Sequence[list[torch.Tensor] | None], name: str) -> list[torch.Tensor] | None:
+    return None if values[0] is None else _cat_layers(_present(values, name))
 
 
 @torch.no_grad()

@@ -67,7 +67,7 @@ def test_predict_scene_is_predict_of_its_windows(
     torch.testing.assert_close(chunked.trajs, whole.trajs)
     torch.testing.assert_close(chunked.probs, whole.probs)
     assert chunked.target_ids == whole.target_ids
-    layers = chunked.extras["layer_trajs"]
+    layers = chunked.aux.layer_trajs
     assert isinstance(layers, list) and all(t.shape[0] == 3 for t in layers)
     torch.testing.assert_close(layers[-1], whole.trajs)
 

@@ -87,7 +87,7 @@ def test_forward_shapes_probabilities_and_sigmas(fusion: str) -> None:
     torch.testing.assert_close(pred.probs.sum(-1), torch.ones(2))
     assert bool((pred.trajs[..., 2:4] >= SMALL.sigma_min).all())
     assert bool((pred.trajs[..., 4].abs() < 1).all())
-    logits = pred.extras["layer_logits"]
+    logits = pred.aux.layer_logits
     assert isinstance(logits, list) and len(logits) == 1
     torch.testing.assert_close(logits[0].softmax(-1), pred.probs)
 
@@ -99,7 +99,7 @@ def test_loss_terms_are_the_weighted_wta_terms() -> None:
     pred = net(batch)
     out = net.loss(pred, batch)
     gt, valid = batch.agents_future[:, 0, :, :2], batch.agents_future_valid[:, 0]
-    logits = pred.extras["layer_logits"]
+    logits = pred.aux.layer_logits
     assert isinstance(logits, list)
     terms = wta_terms(pred.trajs, logits[0], gt, valid, best_mode(pred.trajs, gt, valid))
     torch.testing.assert_close(out["reg"], 2.0 * terms["reg"])

@@ -107,7 +107,7 @@ def test_forward_shapes_probabilities_and_sigmas() -> None:
     assert bool((pred.probs > 0).all())
     assert bool((pred.trajs[..., 2:4] >= MLPConfig().sigma_min).all())
     assert bool((pred.trajs[..., 4].abs() < 1).all())
-    trajs, logits = pred.extras["layer_trajs"], pred.extras["layer_logits"]
+    trajs, logits = pred.aux.layer_trajs, pred.aux.layer_logits
     assert isinstance(trajs, list) and isinstance(logits, list) and len(trajs) == len(logits) == 1
     assert trajs[0] is pred.trajs
     torch.testing.assert_close(logits[0].softmax(-1), pred.probs)
@@ -145,7 +145,7 @@ def test_loss_terms_are_the_weighted_wta_terms() -> None:
     assert set(out) == {"reg", "sigma", "cls", "total"}
     assert all(bool(torch.isfinite(v)) for v in out.values())
     gt, valid = batch.agents_future[:, 0, :, :2], batch.agents_future_valid[:, 0]
-    logits = pred.extras["layer_logits"]
+    logits = pred.aux.layer_logits
     assert isinstance(logits, list)
     terms = wta_terms(pred.trajs, logits[0], gt, valid, best_mode(pred.trajs, gt, valid))
     torch.testing.assert_close(out["reg"], 2.0 * terms["reg"])

@@ -74,12 +74,12 @@ def tiny(**kw: object) -> ModelConfig:
 
 def _outputs(pred: Prediction) -> list[torch.Tensor]:
     assert pred.goals is not None
-    trajs = pred.extras["layer_trajs"]
+    trajs = pred.aux.layer_trajs
     assert isinstance(trajs, list)
     return [pred.trajs, pred.probs, pred.goals, *trajs]
 
 
-def test_forward_shapes_and_extras() -> None:
+def test_forward_shapes_and_aux() -> None:
     cfg = tiny()
     model = BEVTraj(cfg).eval()
     batch = make_batch()
@@ -88,25 +88,26 @@ def test_forward_shapes_and_extras() -> None:
     assert pred.trajs.shape == (2, k, FUTURE_STEPS, 5) and pred.goals is not None
     assert pred.goals.shape == (2, k, 2)
     torch.testing.assert_close(pred.probs.sum(-1), torch.ones(2))
-    ex = pred.extras
-    assert isinstance(ex["layer_trajs"], list) and len(ex["layer_trajs"]) == 1 + L
-    assert isinstance(ex["goal_fde"], torch.Tensor) and ex["goal_fde"].shape == (2, k)
-    assert isinstance(ex["dense_future"], torch.Tensor) and ex["dense_future"].shape == (
+    ex = pred.aux
+    assert ex is not None
+    assert isinstance(ex.layer_trajs, list) and len(ex.layer_trajs) == 1 + L
+    assert isinstance(ex.goal_fde, torch.Tensor) and ex.goal_fde.shape == (2, k)
+    assert isinstance(ex.dense_future, torch.Tensor) and ex.dense_future.shape == (
         2,
         5,
         FUTURE_STEPS,
         4,
     )
-    locs = ex["locations"]
-    assert isinstance(locs, dict)
-    assert len(locs["encoder_bda"]) == cfg.encoder.bda.num_layers
-    assert len(locs["sgcp_bda"]) == cfg.decoder.sgcp_bda.num_layers
-    assert locs["itp"].shape[:2] == (2, k)
+    locs = ex.locations
+    assert locs is not None
+    assert len(locs.encoder_bda) == cfg.encoder.bda.num_layers
+    assert len(locs.sgcp_bda) == cfg.decoder.sgcp_bda.num_layers
+    assert locs.itp.shape[:2] == (2, k)
     tokens = FUTURE_STEPS // cfg.decoder.steps_per_token  # one ITR token per steps_per_token steps
-    assert len(locs["itr"]) == L and locs["itr"][0].shape[:3] == (2, k, tokens)
-    pos = ex["sgcp_token_positions"]
+    assert len(locs.itr) == L and locs.itr[0].shape[:3] == (2, k, tokens)
+    pos = ex.sgcp_token_positions
     assert isinstance(pos, torch.Tensor) and pos.shape == (2, cfg.decoder.sgcp_bda.num_queries, 2)
-    torch.testing.assert_close(pred.trajs, ex["layer_trajs"][-1])
+    torch.testing.assert_close(pred.trajs, ex.layer_trajs[-1])
 
 
 def test_padded_agents_change_no_output() -> None:
@@ -134,7 +135,7 @@ def test_padded_agents_change_no_output() -> None:
     p1, p2 = model(batch), model(padded)
     for a, b in zip(_outputs(p1), _outputs(p2), strict=True):
         torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
-    d1, d2 = p1.extras["dense_future"], p2.extras["dense_future"]
+    d1, d2 = p1.aux.dense_future, p2.aux.dense_future
     assert isinstance(d1, torch.Tensor) and isinstance(d2, torch.Tensor)
     torch.testing.assert_close(d1, d2[:, :4], atol=1e-5, rtol=1e-5)
     l1, l2 = model.loss(p1, batch), model.loss(p2, padded)
@@ -160,7 +161,7 @@ def test_permuting_non_target_agents_changes_no_output() -> None:
     p1, p2 = model(batch), model(permuted)
     for a, b in zip(_outputs(p1), _outputs(p2), strict=True):
         torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
-    d1, d2 = p1.extras["dense_future"], p2.extras["dense_future"]
+    d1, d2 = p1.aux.dense_future, p2.aux.dense_future
     assert isinstance(d1, torch.Tensor) and isinstance(d2, torch.Tensor)
     torch.testing.assert_close(d1[:, perm], d2, atol=1e-5, rtol=1e-5)
 

@@ -81,7 +81,7 @@ def tiny(**decoder: object) -> ModelConfig:
 
 
 def _layer_trajs(pred: Prediction) -> list[torch.Tensor]:
-    trajs = pred.extras["layer_trajs"]
+    trajs = pred.aux.layer_trajs
     assert isinstance(trajs, list)
     return trajs
 
@@ -101,11 +101,11 @@ def test_token_shapes_with_five_steps_per_token() -> None:
     for traj in trajs:
         assert traj.shape == (2, k, FUTURE_STEPS, 5) and bool(torch.isfinite(traj).all())
         assert bool((traj[..., 2:4] >= cfg.decoder.sigma_min).all())
-    locs = pred.extras["locations"]
-    assert isinstance(locs, dict) and len(locs["itr"]) == cfg.decoder.num_refine_layers
-    for loc in locs["itr"]:
+    locs = pred.aux.locations
+    assert locs is not None and len(locs.itr) == cfg.decoder.num_refine_layers
+    for loc in locs.itr:
         assert loc.shape == (2, k, TOKENS, cfg.decoder.num_heads, cfg.decoder.num_points, 2)
-    assert locs["itp"].shape == (2, k, cfg.decoder.num_heads, cfg.decoder.num_points, 2)
+    assert locs.itp.shape == (2, k, cfg.decoder.num_heads, cfg.decoder.num_points, 2)
     losses = model.loss(pred, make_batch())
     assert bool(torch.isfinite(losses["total"]))
 
@@ -263,7 +263,7 @@ def test_anchored_goals_are_offsets_from_constant_velocity_end() -> None:
     want = (velocity * (FUTURE_STEPS * DT))[:, None].expand_as(pred.goals)
     torch.testing.assert_close(pred.goals, want)
     assert not torch.allclose(goals_before, want)
-    refs = pred.extras["references"]
+    refs = pred.aux.references
     assert isinstance(refs, torch.Tensor)
     torch.testing.assert_close(refs, pred.goals)
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -20,7 +21,7 @@ from bevtraj.model.losses import (
     goal_loss,
     multimodal_terms,
 )
-from bevtraj.prediction import Prediction
+from bevtraj.prediction import Prediction, PredictionAux
 
 B, K, T, N = 3, 4, 7, 3
 
@@ -218,15 +219,15 @@ def _prediction(layers: int = 3) -> Prediction:
         for i in range(layers)
     ]
     goals = torch.randn(B, K, 2, generator=torch.Generator().manual_seed(30), dtype=torch.float64)
-    extras: dict[str, object] = {
-        "layer_trajs": trajs,
-        "layer_logits": logits,
-        "goal_fde": torch.rand(B, K, dtype=torch.float64),
-        "dense_future": torch.randn(
+    aux = PredictionAux(
+        layer_trajs=trajs,
+        layer_logits=logits,
+        goal_fde=torch.rand(B, K, dtype=torch.float64),
+        dense_future=torch.randn(
             B, N, T, 4, generator=torch.Generator().manual_seed(31), dtype=torch.float64
         ),
-    }
-    return Prediction(trajs[-1], logits[-1].softmax(-1), goals, extras)
+    )
+    return Prediction(trajs[-1], logits[-1].softmax(-1), goals, aux)
 
 
 def _inputs() -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -246,14 +247,14 @@ def test_bevtraj_loss_weights_and_layer_average() -> None:
     final, has = final_position(gt, mask)
     assert pred.goals is not None
     assert out["goal"].item() == pytest.approx(15.0 * goal_loss(pred.goals, final, has).item())
-    fde = pred.extras["goal_fde"]
+    fde = pred.aux.goal_fde
     assert isinstance(fde, torch.Tensor)
     assert out["disp"].item() == pytest.approx(5.0 * displacement_loss(fde, pred.goals, final, has).item())
     dense_valid = batch.agents_future_valid & batch.agent_mask[:, :, None]
-    dense = pred.extras["dense_future"]
+    dense = pred.aux.dense_future
     assert isinstance(dense, torch.Tensor)
     assert out["dense"].item() == pytest.approx(dense_loss(dense, batch.agents_future, dense_valid).item())
-    trajs, logits = pred.extras["layer_trajs"], pred.extras["layer_logits"]
+    trajs, logits = pred.aux.layer_trajs, pred.aux.layer_logits
     assert isinstance(trajs, list) and isinstance(logits, list)
     per_layer = [
         _np_multimodal(t.numpy(), lg.numpy(), gt.numpy(), mask.numpy())
@@ -287,17 +288,11 @@ def test_sample_without_future_contributes_nothing() -> None:
     pred = _prediction()
     full = bevtraj_loss(pred, _batch(gt, mask, fut_all, valid_all), LossConfig())
 
-    def head(x: object) -> object:
-        if isinstance(x, torch.Tensor):
-            return x[:2]
-        if isinstance(x, list):
-            return [v[:2] for v in x]
-        return x
+    def head(x: torch.Tensor) -> torch.Tensor:
+        return x[:2]
 
-    assert pred.goals is not None
-    sub = Prediction(
-        pred.trajs[:2], pred.probs[:2], pred.goals[:2], {k: head(v) for k, v in pred.extras.items()}
-    )
+    assert pred.goals is not None and pred.aux is not None
+    sub = Prediction(pred.trajs[:2], pred.probs[:2], pred.goals[:2], pred.aux.map_tensors(head))
     part = bevtraj_loss(sub, _batch(gt[:2], mask[:2], fut_all[:2], valid_all[:2]), LossConfig())
     for key, value in full.items():
         assert value.item() == pytest.approx(part[key].item(), rel=1e-10), key
@@ -316,3 +311,13 @@ def test_no_goals_gives_zero_goal_terms() -> None:
     pred.goals = None
     out = bevtraj_loss(pred, _batch(gt, mask, fut_all, valid_all), LossConfig())
     assert out["goal"].item() == 0.0 and out["disp"].item() == 0.0 and out["aux"].item() > 0
+
+
+@pytest.mark.parametrize("missing", ["layer_trajs", "layer_logits", "goal_fde", "dense_future", "aux"])
+def test_loss_names_the_aux_field_a_prediction_lacks(missing: str) -> None:
+    pred = _prediction()
+    assert pred.aux is not None
+    aux = None if missing == "aux" else dataclasses.replace(pred.aux, **{missing: None})
+    pred = Prediction(pred.trajs, pred.probs, pred.goals, aux)
+    with pytest.raises(ValueError, match="layer_trajs" if missing == "aux" else f"'{missing}'"):
+        bevtraj_loss(pred, _batch(*_inputs()), LossConfig())

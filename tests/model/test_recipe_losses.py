@@ -22,7 +22,7 @@ from bevtraj.model.losses import (
     multimodal_terms,
     wta_terms,
 )
-from bevtraj.prediction import Prediction
+from bevtraj.prediction import Prediction, PredictionAux
 
 B, K, T, N = 3, 4, 7, 3
 
@@ -299,15 +299,15 @@ def _prediction(trajs: list[torch.Tensor], goals: torch.Tensor) -> Prediction:
         torch.randn(B, K, generator=torch.Generator().manual_seed(20 + i), dtype=torch.float64)
         for i in range(len(trajs))
     ]
-    extras: dict[str, object] = {
-        "layer_trajs": trajs,
-        "layer_logits": logits,
-        "goal_fde": torch.rand(B, K, generator=torch.Generator().manual_seed(29), dtype=torch.float64),
-        "dense_future": torch.randn(
+    aux = PredictionAux(
+        layer_trajs=trajs,
+        layer_logits=logits,
+        goal_fde=torch.rand(B, K, generator=torch.Generator().manual_seed(29), dtype=torch.float64),
+        dense_future=torch.randn(
             B, N, T, 4, generator=torch.Generator().manual_seed(31), dtype=torch.float64
         ),
-    }
-    return Prediction(trajs[-1], logits[-1].softmax(-1), goals, extras)
+    )
+    return Prediction(trajs[-1], logits[-1].softmax(-1), goals, aux)
 
 
 def _layers_with_known_winners(gt: torch.Tensor) -> tuple[list[torch.Tensor], list[list[int]]]:
@@ -341,7 +341,7 @@ def test_wta_loss_keys_and_weights() -> None:
     out = bevtraj_loss(pred, _batch(gt, mask, fut_all, valid_all), cfg)
     assert set(out) == {"reg", "sigma", "cls", "goal", "disp", "dense", "multi", "total"}
     assert all(torch.isfinite(v) for v in out.values())
-    trajs, logits = pred.extras["layer_trajs"], pred.extras["layer_logits"]
+    trajs, logits = pred.aux.layer_trajs, pred.aux.layer_logits
     assert isinstance(trajs, list) and isinstance(logits, list)
     shared = torch.tensor(winners[-1])
     refs = [_ref_wta(t, lg, gt, mask, shared) for t, lg in zip(trajs, logits, strict=True)]
@@ -388,7 +388,7 @@ def test_per_layer_winners_without_shared_winner() -> None:
     batch = _batch(gt, mask, fut_all, valid_all)
     cfg = replace(loss_preset("wta"), shared_winner=False)
     out = bevtraj_loss(pred, batch, cfg)
-    trajs, logits = pred.extras["layer_trajs"], pred.extras["layer_logits"]
+    trajs, logits = pred.aux.layer_trajs, pred.aux.layer_logits
     assert isinstance(trajs, list) and isinstance(logits, list)
     refs = [
         _ref_wta(t, lg, gt, mask, torch.tensor(ws)) for t, lg, ws in zip(trajs, logits, winners, strict=True)
@@ -410,17 +410,11 @@ def test_wta_sample_without_future_contributes_nothing(shared: bool) -> None:
     cfg = replace(loss_preset("wta"), shared_winner=shared)
     full = bevtraj_loss(pred, _batch(gt, mask, fut_all, valid_all), cfg)
 
-    def head(x: object) -> object:
-        if isinstance(x, torch.Tensor):
-            return x[:2]
-        if isinstance(x, list):
-            return [v[:2] for v in x]
-        return x
+    def head(x: torch.Tensor) -> torch.Tensor:
+        return x[:2]
 
-    assert pred.goals is not None
-    sub = Prediction(
-        pred.trajs[:2], pred.probs[:2], pred.goals[:2], {k: head(v) for k, v in pred.extras.items()}
-    )
+    assert pred.goals is not None and pred.aux is not None
+    sub = Prediction(pred.trajs[:2], pred.probs[:2], pred.goals[:2], pred.aux.map_tensors(head))
     part = bevtraj_loss(sub, _batch(gt[:2], mask[:2], fut_all[:2], valid_all[:2]), cfg)
     for key, value in full.items():
         assert value.item() == pytest.approx(part[key].item(), rel=1e-10), key

@@ -52,9 +52,9 @@ def test_shared_frames_give_the_same_outputs_and_gradients() -> None:
     (p_plain, g_plain), (p_shared, g_shared) = outs
     torch.testing.assert_close(p_shared.trajs, p_plain.trajs)
     torch.testing.assert_close(p_shared.probs, p_plain.probs)
-    loc_plain, loc_shared = p_plain.extras["locations"], p_shared.extras["locations"]
-    assert isinstance(loc_plain, dict) and isinstance(loc_shared, dict)
-    torch.testing.assert_close(loc_shared["encoder_bda"][0], loc_plain["encoder_bda"][0])
+    loc_plain, loc_shared = p_plain.aux.locations, p_shared.aux.locations
+    assert loc_plain is not None and loc_shared is not None
+    torch.testing.assert_close(loc_shared.encoder_bda[0], loc_plain.encoder_bda[0])
     assert g_plain.keys() == g_shared.keys()
     for name in g_plain:
         torch.testing.assert_close(g_shared[name], g_plain[name], rtol=1e-4, atol=1e-6, msg=name)

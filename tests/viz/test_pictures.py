@@ -38,26 +38,26 @@ def test_window_picture_draws_the_sampling_locations(
     assert bev is not None
     pic = plot_window(batch, 1, pred, tmp_path / "w.png", bev=bev)
     assert_png(pic.path, 100_000)
-    locations = pred.extras["locations"]
-    assert isinstance(locations, dict)
+    locations = pred.aux.locations
+    assert locations is not None
     best = int(pred.probs[1].argmax())
     np.testing.assert_array_equal(
-        pic.locations["encoder_bda"], locations["encoder_bda"][-1][1].reshape(-1, 2).double().numpy()
+        pic.locations["encoder_bda"], locations.encoder_bda[-1][1].reshape(-1, 2).double().numpy()
     )
     np.testing.assert_array_equal(
-        pic.locations["sgcp_bda"], locations["sgcp_bda"][-1][1].reshape(-1, 2).double().numpy()
+        pic.locations["sgcp_bda"], locations.sgcp_bda[-1][1].reshape(-1, 2).double().numpy()
     )
-    np.testing.assert_array_equal(pic.locations["itp"], locations["itp"][1].reshape(-1, 2).double().numpy())
+    np.testing.assert_array_equal(pic.locations["itp"], locations.itp[1].reshape(-1, 2).double().numpy())
     tokens = 60 // steps_per_token
     heads, points = predictor.config.model.decoder.num_heads, predictor.config.model.decoder.num_points
-    for layer, value in enumerate(locations["itr"]):
+    for layer, value in enumerate(locations.itr):
         assert value.shape[2] == tokens
         assert pic.locations[f"itr_{layer + 1}"].shape == (tokens * heads * points, 2)
         np.testing.assert_array_equal(
             pic.locations[f"itr_{layer + 1}"], value[1, best].reshape(-1, 2).double().numpy()
         )
     # the refinement panel shows the most probable mode after ITP and after every ITR layer
-    layers = pred.extras["layer_trajs"]
+    layers = pred.aux.layer_trajs
     assert isinstance(layers, list) and list(pic.refinement) == ["itp"] + [
         f"itr_{i}" for i in range(1, len(layers))
     ]

@@ -181,7 +181,7 @@ class HDMapBaseline(nn.Module):
         return torch.cat((agents, polylines), dim=1), torch.cat((agent_mask, map_mask), dim=1)
 
     def forward(self, batch: Batch) -> Prediction:
-        """trajs (B, K, T, 5), probs (B, K); extras ``layer_trajs`` / ``layer_logits`` (one layer)."""
+        """trajs (B, K, T, 5), probs (B, K); aux ``layer_trajs`` / ``layer_logits`` (one layer)."""
         b, k = batch.batch_size, self.num_modes
         memory, mask = self.tokens(batch)
         queries = self.mode_queries[None].expand(b, -1, -1) + memory[:, :1]

@@ -110,7 +110,7 @@ class MLPBaseline(nn.Module):
         self.net = MLP(in_dim, cfg.hidden_dim, k * (FUTURE_STEPS * 5 + 1), cfg.num_layers, nn.ReLU)
 
     def forward(self, batch: Batch) -> Prediction:
-        """trajs (B, K, T, 5), probs (B, K); extras ``layer_trajs`` / ``layer_logits`` (one layer)."""
+        """trajs (B, K, T, 5), probs (B, K); aux ``layer_trajs`` / ``layer_logits`` (one layer)."""
         b, k = batch.batch_size, self.num_modes
         out = self.net(mlp_inputs(batch, self.cfg.neighbours).to(next(self.parameters()).dtype))
         logits = out[:, :k]

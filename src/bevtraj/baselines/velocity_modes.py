@@ -12,7 +12,7 @@ from bevtraj.conventions import DT
 from bevtraj.data.schema import Batch
 from bevtraj.model.losses import best_mode, wta_terms
 from bevtraj.model.scaling import MOTION_SCALE_M
-from bevtraj.prediction import Prediction
+from bevtraj.prediction import Prediction, PredictionAux, require_aux
 
 
 class WTAWeights(Protocol):
@@ -28,21 +28,20 @@ class WTAWeights(Protocol):
 def velocity_prediction(raw: torch.Tensor, logits: torch.Tensor, sigma_min: float) -> Prediction:
     """``raw`` (B, K, T, 5) per-step velocities (units of MOTION_SCALE_M per step time), sigma and rho
     pre-activations, and ``logits`` (B, K) -> :class:`Prediction` with trajs (B, K, T, 5), probs
-    (B, K), extras ``layer_trajs`` / ``layer_logits`` (one layer)."""
+    (B, K), aux ``layer_trajs`` / ``layer_logits`` (one layer)."""
     mu = (raw[..., :2] * (MOTION_SCALE_M * DT)).cumsum(dim=2)  # per-step velocities, integrated
     sigma = F.softplus(raw[..., 2:4]) + sigma_min
     rho = 0.9 * torch.tanh(raw[..., 4:5])
     trajs = torch.cat((mu, sigma, rho), dim=-1)
-    extras: dict[str, object] = {"layer_trajs": [trajs], "layer_logits": [logits]}
-    return Prediction(trajs, logits.softmax(-1), None, extras)
+    aux = PredictionAux(layer_trajs=[trajs], layer_logits=[logits])
+    return Prediction(trajs, logits.softmax(-1), None, aux)
 
 
 def wta_loss(pred: Prediction, batch: Batch, cfg: WTAWeights) -> dict[str, torch.Tensor]:
     """``reg``, ``sigma``, ``cls`` (weighted) and ``total`` of the target's winning mode."""
     gt = batch.agents_future[:, 0, :, :2]
     valid = batch.agents_future_valid[:, 0]
-    logits = pred.extras["layer_logits"]
-    assert isinstance(logits, list)
+    logits = require_aux(None if pred.aux is None else pred.aux.layer_logits, "layer_logits")
     winner = best_mode(pred.trajs, gt, valid)
     terms = wta_terms(pred.trajs, logits[0], gt, valid, winner, cfg.smooth_l1_beta)
     out = {

@@ -79,7 +79,7 @@ class OnnxPredictor:
                 label raster ``batch.bev_labels``).
 
         Returns:
-            trajs (B, K, T, 5), probs (B, K), goals (B, K, 2), target frame; no extras.
+            trajs (B, K, T, 5), probs (B, K), goals (B, K, 2), target frame; no aux.
 
         Raises:
             ExportError: A batch that does not fit the exported shapes, or a missing input.

@@ -23,7 +23,7 @@ from bevtraj.model.decoder.decoder import IterativeDeformableDecoder
 from bevtraj.model.losses import bevtraj_loss
 from bevtraj.model.scene_encoder.encoder import SceneContextEncoder
 from bevtraj.model.validate import validate_batch, validate_bev
-from bevtraj.prediction import Prediction, predict_in_eval
+from bevtraj.prediction import Prediction, PredictionAux, SamplingLocations, predict_in_eval
 
 
 def _reduction(in_channels: int, d_model: int, groups: int) -> nn.Sequential:
@@ -97,13 +97,13 @@ class BEVTraj(nn.Module):
 
         Returns:
             :class:`Prediction` with trajs (B, K, T, 5), probs (B, K), goals (B, K, 2) (None with SGCP
-            off) and extras: ``layer_trajs`` / ``layer_logits`` (ITP then each ITR layer),
-            ``goal_fde`` (B, K), ``dense_future`` (B, N, T, 4), ``references`` (B, K, 2) (ITP reference
-            points, target frame), ``sgcp_token_positions`` (B, Nq, 2) target frame,
-            ``encoder_bda_positions`` (B, Nm, 2) target frame and ``locations``: dict of deformable
-            sampling locations in ego metres (``encoder_bda`` / ``sgcp_bda``: per layer
-            (B, Nq, heads, points, 2); ``itp``: (B, K, heads, points, 2); ``itr``: per layer
-            (B, K, T, heads, points, 2)).
+            off) and ``aux`` (:class:`PredictionAux`): ``layer_trajs`` / ``layer_logits`` (ITP then
+            each ITR layer), ``goal_fde`` (B, K) (None with SGCP off), ``dense_future`` (B, N, T, 4),
+            ``references`` (B, K, 2) (ITP reference points, target frame), ``sgcp_token_positions``
+            (B, Nq, 2) target frame (None without SGCP or BEV), ``encoder_bda_positions`` (B, Nm, 2)
+            target frame and ``locations`` (:class:`SamplingLocations`, ego metres: ``encoder_bda`` /
+            ``sgcp_bda`` per layer (B, Nq, heads, points, 2); ``itp`` (B, K, heads, points, 2);
+            ``itr`` per layer (B, K, T', heads, points, 2)).
 
         Raises:
             ValueError: A wrong shape or NaN / inf in any input tensor (the message names it).
@@ -138,22 +138,22 @@ class BEVTraj(nn.Module):
             frames,  # the decoder's attentions read each window's frame map in place
         )
         sgcp = out.sgcp
-        extras: dict[str, object] = {
-            "layer_trajs": out.trajs,
-            "layer_logits": out.logits,
-            "goal_fde": out.goal_fde,
-            "dense_future": ctx.dense_future,
-            "references": out.references,
-            "sgcp_token_positions": None if sgcp is None else sgcp.token_positions,
-            "encoder_bda_positions": ctx.bda_positions,
-            "locations": {
-                "encoder_bda": ctx.bda_locations,
-                "sgcp_bda": [] if sgcp is None else sgcp.locations,
-                "itp": out.itp_locations,
-                "itr": out.itr_locations,
-            },
-        }
-        return Prediction(out.trajs[-1], out.logits[-1].softmax(-1), out.goals, extras)
+        aux = PredictionAux(
+            layer_trajs=out.trajs,
+            layer_logits=out.logits,
+            goal_fde=out.goal_fde,
+            dense_future=ctx.dense_future,
+            references=out.references,
+            sgcp_token_positions=None if sgcp is None else sgcp.token_positions,
+            encoder_bda_positions=ctx.bda_positions,
+            locations=SamplingLocations(
+                encoder_bda=ctx.bda_locations,
+                sgcp_bda=[] if sgcp is None else sgcp.locations,
+                itp=out.itp_locations,
+                itr=out.itr_locations,
+            ),
+        )
+        return Prediction(out.trajs[-1], out.logits[-1].softmax(-1), out.goals, aux)
 
     def loss(self, pred: Prediction, batch: Batch) -> dict[str, torch.Tensor]:
         """Weighted loss terms and ``total`` (see :func:`bevtraj.model.losses.bevtraj_loss`).

@@ -36,7 +36,7 @@ import torch
 import torch.nn.functional as F
 
 from bevtraj.data.schema import Batch
-from bevtraj.prediction import Prediction
+from bevtraj.prediction import Prediction, PredictionAux, require_aux
 
 if TYPE_CHECKING:
     from bevtraj.model.config import LossConfig
@@ -277,17 +277,11 @@ def wta_terms(
     return {"reg": reg, "sigma": sigma, "cls": cls}
 
 
-def _require(extras: dict[str, object], key: str) -> object:
-    if key not in extras:
-        raise ValueError(f"Prediction.extras lacks {key!r}, needed by the loss")
-    return extras[key]
-
-
 def bevtraj_loss(pred: Prediction, batch: Batch, cfg: LossConfig) -> dict[str, torch.Tensor]:
     """All weighted loss terms and their sum.
 
     Args:
-        pred: Output of :meth:`BEVTraj.forward` (extras ``layer_trajs``, ``layer_logits``,
+        pred: Output of :meth:`BEVTraj.forward` (aux ``layer_trajs``, ``layer_logits``,
             ``dense_future`` and, with SGCP, ``goal_fde``; ``pred.goals`` may be None without SGCP).
         batch: The batch the prediction was made for.
         cfg: Loss recipe and weights.
@@ -302,16 +296,16 @@ def bevtraj_loss(pred: Prediction, batch: Batch, cfg: LossConfig) -> dict[str, t
     valid = batch.agents_future_valid[:, 0]
     final, has = final_position(gt, valid)
     zero = gt.new_zeros(())
-    trajs = _require(pred.extras, "layer_trajs")
-    logits = _require(pred.extras, "layer_logits")
-    assert isinstance(trajs, list) and isinstance(logits, list) and len(trajs) == len(logits) > 0
+    aux = pred.aux if pred.aux is not None else PredictionAux()
+    trajs = require_aux(aux.layer_trajs, "layer_trajs")
+    logits = require_aux(aux.layer_logits, "layer_logits")
+    assert len(trajs) == len(logits) > 0
     wta = cfg.recipe == "wta"
     winner = best_mode(trajs[-1], gt, valid) if wta and cfg.shared_winner else None
 
     out: dict[str, torch.Tensor] = {}
     if pred.goals is not None:
-        fde_pred = _require(pred.extras, "goal_fde")
-        assert isinstance(fde_pred, torch.Tensor)
+        fde_pred = require_aux(aux.goal_fde, "goal_fde")
         out["goal"] = cfg.goal_weight * goal_loss(
             pred.goals, final, has, cfg.goal_loss, winner, cfg.smooth_l1_beta
         )
@@ -322,8 +316,7 @@ def bevtraj_loss(pred: Prediction, batch: Batch, cfg: LossConfig) -> dict[str, t
         out["goal"] = zero
         out["disp"] = zero
 
-    dense = _require(pred.extras, "dense_future")
-    assert isinstance(dense, torch.Tensor)
+    dense = require_aux(aux.dense_future, "dense_future")
     dense_valid = batch.agents_future_valid & batch.agent_mask[:, :, None]
     out["dense"] = cfg.dense_weight * dense_loss(dense, batch.agents_future, dense_valid)
 

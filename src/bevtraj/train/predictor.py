@@ -95,7 +95,7 @@ class CheckpointPredictor:
                 BEV, ``batch.bev_features`` (B, C_bev, H, W) must be set.
 
         Returns:
-            trajs (B, K, T, 5), probs (B, K), goals (B, K, 2) in each target's frame, the extras
+            trajs (B, K, T, 5), probs (B, K), goals (B, K, 2) in each target's frame, the aux
             (per-layer outputs, deformable sampling locations) and ``trajs_world`` (B, K, T, 2),
             ``goals_world`` (B, K, 2), ``trajs_ego`` (B, K, T, 2) (see :class:`WorldPrediction`).
         """
@@ -106,7 +106,7 @@ class CheckpointPredictor:
             trajs=pred.trajs.float(),
             probs=pred.probs.float(),
             goals=None if pred.goals is None else pred.goals.float(),
-            extras=_to_cpu(pred.extras),
+            aux=None if pred.aux is None else pred.aux.map_tensors(_to_cpu),
         )
         return in_world(out, batch)
 
@@ -232,15 +232,9 @@ def model_weights(
     return state
 
 
-def _to_cpu(value: Any) -> Any:
-    """Tensors of nested extras (dicts, lists) moved to the CPU, as float32 where floating."""
-    if isinstance(value, torch.Tensor):
-        return value.detach().float().cpu() if value.is_floating_point() else value.detach().cpu()
-    if isinstance(value, dict):
-        return {k: _to_cpu(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_to_cpu(v) for v in value]
-    return value
+def _to_cpu(value: torch.Tensor) -> torch.Tensor:
+    """An aux tensor moved to the CPU, as float32 where floating."""
+    return value.detach().float().cpu() if value.is_floating_point() else value.detach().cpu()
 
 
 PREDICTIONS_FORMAT = "bevtraj-predictions/1"

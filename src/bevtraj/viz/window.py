@@ -29,7 +29,7 @@ from matplotlib.axes import Axes
 
 from bevtraj.conventions import BEV_RANGE_M
 from bevtraj.data.schema import Batch
-from bevtraj.prediction import Prediction
+from bevtraj.prediction import Prediction, PredictionAux, SamplingLocations
 from bevtraj.viz.bev_image import label_image, pca_components, pca_rgb
 from bevtraj.viz.draw import (
     DrawnModes,
@@ -96,8 +96,8 @@ def _points(value: Any, index: int, *rows: int) -> np.ndarray:
     return torch.as_tensor(t).detach().double().cpu().reshape(-1, 2).numpy()
 
 
-def _last(layers: Any) -> Any:
-    return layers[-1] if isinstance(layers, list | tuple) and layers else None
+def _last(layers: list[torch.Tensor]) -> torch.Tensor | None:
+    return layers[-1] if layers else None
 
 
 def zoom(ax: Axes, point_sets: list[np.ndarray], range_m: float, min_half_m: float = 15.0) -> None:
@@ -143,7 +143,7 @@ def plot_window(
     Args:
         batch: The batch (targets in slot 0).
         index: Which sample.
-        pred: BEVTraj's prediction of the batch with its extras (``locations``, ``layer_trajs``,
+        pred: BEVTraj's prediction of the batch with its aux (``locations``, ``layer_trajs``,
             ``sgcp_token_positions``, ``encoder_bda_positions``): trajs (B, K, T, 5), probs (B, K).
         path: Output PNG.
         bev: The BEV features the model read, (B, C, H, W) or this sample's (C, H, W) (e.g.
@@ -170,8 +170,9 @@ def plot_window(
         b, batch, index, pred, labels if labels is not None else bev_rgb, trajs, probs, range_m
     )
     faded = None if bev_rgb is None else faded_grey(bev_rgb)
-    drawn = _aggregation_panel(c, batch, index, pred.extras, faded, range_m)
-    decoder, refinement = _decoder_panel(d, batch, index, pred.extras, faded, best, trajs[best], range_m)
+    aux = pred.aux if pred.aux is not None else PredictionAux()
+    drawn = _aggregation_panel(c, batch, index, aux, faded, range_m)
+    decoder, refinement = _decoder_panel(d, batch, index, aux, faded, best, trajs[best], range_m)
     drawn.update(decoder)
     out = save(fig, path, dpi=90)
     return WindowPicture(out, bev_rgb, explained, modes, goals, drawn, refinement)
@@ -235,26 +236,23 @@ def _modes_panel(
 
 
 def _aggregation_panel(
-    ax: Axes, batch: Batch, index: int, extras: dict[str, Any], background: np.ndarray | None, range_m: float
+    ax: Axes, batch: Batch, index: int, aux: PredictionAux, background: np.ndarray | None, range_m: float
 ) -> dict[str, np.ndarray]:
     """(c) the last-layer sampling points of the encoder's BDA and SGCP's BDA, and their tokens."""
-    locations: dict[str, Any] = extras.get("locations") or {}
+    locations = aux.locations if aux.locations is not None else SamplingLocations()
     draw_image(ax, background, range_m)
     draw_histories(ax, batch, index)
     drawn = {
         "encoder_bda": _dots(
-            ax, _points(_last(locations.get("encoder_bda")), index), "tab:cyan", "encoder BDA samples"
+            ax, _points(_last(locations.encoder_bda), index), "tab:cyan", "encoder BDA samples"
         ),
-        "sgcp_bda": _dots(
-            ax, _points(_last(locations.get("sgcp_bda")), index), "tab:orange", "SGCP BDA samples"
-        ),
+        "sgcp_bda": _dots(ax, _points(_last(locations.sgcp_bda), index), "tab:orange", "SGCP BDA samples"),
     }
-    for key, marker, colour, label in (
-        ("encoder_bda_positions", "x", "tab:blue", "encoder BDA tokens"),
-        ("sgcp_token_positions", "+", "tab:red", "SGCP BDA tokens"),
+    for tokens, marker, colour, label in (
+        (aux.encoder_bda_positions, "x", "tab:blue", "encoder BDA tokens"),
+        (aux.sgcp_token_positions, "+", "tab:red", "SGCP BDA tokens"),
     ):
-        tokens = extras.get(key)
-        if isinstance(tokens, torch.Tensor):
+        if tokens is not None:
             h, v = plot_xy(to_ego(batch, index, tokens[index]))
             ax.scatter(h, v, marker=marker, s=16, color=colour, linewidths=0.8, zorder=6, label=label)
     empty = not (len(drawn["encoder_bda"]) or len(drawn["sgcp_bda"]))
@@ -269,7 +267,7 @@ def _decoder_panel(
     ax: Axes,
     batch: Batch,
     index: int,
-    extras: dict[str, Any],
+    aux: PredictionAux,
     background: np.ndarray | None,
     best: int,
     best_traj: np.ndarray,
@@ -277,11 +275,11 @@ def _decoder_panel(
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """(d) ITP's sampling around every goal, each ITR layer's along the most probable mode (any
     tokens-per-step T'), and that mode after ITP and after each ITR layer; zoomed on them."""
-    locations: dict[str, Any] = extras.get("locations") or {}
+    locations = aux.locations if aux.locations is not None else SamplingLocations()
     draw_image(ax, background, range_m)
     draw_histories(ax, batch, index)
-    drawn = {"itp": _dots(ax, _points(locations.get("itp"), index), "tab:purple", "ITP samples, all modes")}
-    itr_layers = locations.get("itr") or []
+    drawn = {"itp": _dots(ax, _points(locations.itp, index), "tab:purple", "ITP samples, all modes")}
+    itr_layers = locations.itr
     cmap = matplotlib.colormaps["viridis"]
     for layer, value in enumerate(itr_layers):
         colour = cmap(0.15 + 0.75 * layer / max(len(itr_layers) - 1, 1))
@@ -289,8 +287,8 @@ def _decoder_panel(
             ax, _points(value, index, best), colour, f"ITR {layer + 1} samples, mode {best}"
         )
     refinement: dict[str, np.ndarray] = {}
-    layer_trajs = extras.get("layer_trajs")
-    if isinstance(layer_trajs, list | tuple):
+    layer_trajs = aux.layer_trajs
+    if layer_trajs is not None:
         for stage, traj in enumerate(layer_trajs):
             name = "itp" if stage == 0 else f"itr_{stage}"
             refinement[name] = to_ego(batch, index, traj[index, best, :, :2])
