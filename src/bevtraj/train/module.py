@@ -139,9 +139,18 @@ class BEVTrajModule(pl.LightningModule):
         return total
 
     def _logs_this_step(self) -> bool:
-        """Whether the logger records this training step (every ``train.log_every_n_steps``)."""
-        connector = getattr(self.trainer, "_logger_connector", None)
-        return bool(getattr(connector, "should_update_logs", True))
+        """Whether Lightning writes this training step's metrics (every ``train.log_every_n_steps``).
+
+        Lightning's own rule from public trainer state: it writes after optimizer step n when
+        ``n % log_every_n_steps == 0`` (n counted from 1) and at the last step; during
+        ``training_step`` ``global_step`` still counts the steps before this one.
+        """
+        trainer = self.trainer
+        # The Trainer argument; Lightning sets the attribute at init (untyped, hence getattr).
+        every = int(getattr(trainer, "log_every_n_steps", 1))
+        if every <= 0:
+            return False
+        return (int(trainer.global_step) + 1) % every == 0 or bool(trainer.should_stop)
 
     def _log_diagnostics(self, pred: Prediction, batch: Batch, losses: dict[str, torch.Tensor]) -> None:
         b = batch.batch_size
