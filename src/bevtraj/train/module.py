@@ -3,7 +3,8 @@
 The wrapped model provides ``forward(batch) -> Prediction`` and ``loss(pred, batch) -> dict`` with
 a ``"total"`` entry (``bevtraj.model.bevtraj.BEVTraj`` and the MLP baseline do). The module adds
 AdamW, the per-step warm-up + cosine learning rate, loss logging, training diagnostics
-(:mod:`bevtraj.train.diagnostics`, under ``diag/``) and the paper's validation metrics on the target.
+(:mod:`bevtraj.train.diagnostics`, under ``diag/``) and the paper's validation metrics on the target
+as exact epoch means, summed across processes (:class:`~bevtraj.train.val_metrics.PaperMetrics`).
 With ``freeze_sensor`` the model's sensor encoder stays in eval mode without gradients and its BEV is
 computed once per sensor frame (:class:`~bevtraj.train.bev_cache.FrozenBEVCache`).
 """
@@ -15,17 +16,16 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import lightning.pytorch as pl
-import numpy as np
 import torch
 from torch import nn
 
 from bevtraj.data.schema import Batch
-from bevtraj.eval.metrics import paper_metrics_per_agent
 from bevtraj.prediction import Prediction
 from bevtraj.train.bev_cache import FrozenBEVCache
 from bevtraj.train.checkpoint import CONFIG_KEY, FORMAT_KEY, FORMAT_VERSION
 from bevtraj.train.diagnostics import loss_gradient_norms, mode_agreement, mode_entropy, sigma_statistics
 from bevtraj.train.schedule import OptimConfig, WarmupCosine
+from bevtraj.train.val_metrics import PaperMetrics
 
 if TYPE_CHECKING:
     from bevtraj.train.config import ExperimentConfig
@@ -70,6 +70,8 @@ class BEVTrajModule(pl.LightningModule):
         self.diagnostics_every = diagnostics_every
         self._last_gradient_norms: int | None = None  # step of the last per-term gradient norms
         self.bev_cache: FrozenBEVCache | None = None
+        # A child module, so Lightning moves its states to the device; not in the state_dict.
+        self.val_metrics = PaperMetrics()
         self._frozen: nn.Module | None = None
         if freeze_sensor:
             encoder = getattr(model, "sensor_encoder", None)
@@ -172,40 +174,20 @@ class BEVTrajModule(pl.LightningModule):
         pred = self(batch)
         losses = self._loss(pred, batch)
         self.log("val/loss", losses["total"], sync_dist=True, batch_size=batch.batch_size)
-        metrics, count = target_metrics(pred, batch)
-        if count == 0:
-            return
-        for name, value in metrics.items():
-            self.log(f"val/{name}", value, prog_bar=name == "minFDE10", sync_dist=True, batch_size=count)
+        self.val_metrics.update(pred, batch)
+
+    def on_validation_epoch_end(self) -> None:
+        # compute() sums the states over all processes, so every rank logs the same exact means:
+        # no further reduction (sync_dist) is wanted. Nothing is logged when no target was scored.
+        for name, value in self.val_metrics.compute().items():
+            self.log(f"val/{name}", value, prog_bar=name == "minFDE10")
+        self.val_metrics.reset()
 
     # ------------------------------------------------------------------ checkpoints
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         checkpoint[CONFIG_KEY] = self.config
         checkpoint[FORMAT_KEY] = FORMAT_VERSION
-
-
-def target_metrics(pred: Prediction, batch: Batch) -> tuple[dict[str, float], int]:
-    """The paper's columns (minADE5, minADE10, minFDE1, minFDE10, MissRate) over the batch's targets.
-
-    Targets without any valid future step are left out.
-
-    Args:
-        pred: Prediction with trajs (B, K, T, 5) and probs (B, K).
-        batch: The batch (target = slot 0).
-
-    Returns:
-        The batch means and the number of targets they average.
-    """
-    valid = batch.agents_future_valid[:, 0].detach().cpu().numpy()
-    keep = valid.any(axis=1)
-    if not keep.any():
-        return {}, 0
-    trajs = pred.trajs[..., :2].detach().float().cpu().numpy()[keep]
-    probs = pred.probs.detach().float().cpu().numpy()[keep]
-    gt = batch.agents_future[:, 0, :, :2].detach().float().cpu().numpy()[keep]
-    per_agent = paper_metrics_per_agent(trajs, np.clip(probs, 0.0, None), gt, valid[keep])
-    return {name: float(v.mean()) for name, v in per_agent.items()}, int(keep.sum())
 
 
 def build_model(cfg: ExperimentConfig) -> nn.Module:
