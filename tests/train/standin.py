@@ -19,6 +19,28 @@ from bevtraj.prediction import Prediction
 N_AGENTS = 3
 
 
+def target_batch(gt: torch.Tensor, valid: torch.Tensor) -> Batch:
+    """A batch of ``B`` targets (slot 0) with futures ``gt`` (B, T, 2) valid where ``valid`` (B, T);
+    slot 1 is an always-valid ego; everything else zeros."""
+    b, t = gt.shape[:2]
+    fut = torch.zeros(b, 2, t, 4)
+    fut[:, 0, :, :2] = gt
+    fv = torch.ones(b, 2, t, dtype=torch.bool)
+    fv[:, 0] = valid
+    return Batch(
+        agents_past=torch.zeros(b, 2, PAST_STEPS, NUM_AGENT_FEATURES),
+        agents_past_valid=torch.ones(b, 2, PAST_STEPS, dtype=torch.bool),
+        agents_future=fut,
+        agents_future_valid=fv,
+        agent_mask=torch.ones(b, 2, dtype=torch.bool),
+        agent_types=torch.zeros(b, 2, dtype=torch.long),
+        ego_slot=torch.ones(b, dtype=torch.long),
+        future_keyframe=torch.ones(b, t, dtype=torch.bool),
+        target_to_ego=torch.zeros(b, 3),
+        target_world=torch.zeros(b, 3, dtype=torch.float64),
+    )
+
+
 def straight_sample(index: int, speed: float, yaw_rate: float = 0.0) -> Sample:
     """A target moving along +x (target frame) at ``speed`` m/s, curving with ``yaw_rate``; 2 others."""
     t_past = (np.arange(PAST_STEPS) - (PAST_STEPS - 1)) * 0.1

@@ -15,6 +15,8 @@ from bevtraj.data.schema import Batch
 from bevtraj.prediction import Prediction
 from bevtraj.train.diagnostics import loss_gradient_norms, mode_agreement, mode_entropy, sigma_statistics
 
+from .standin import target_batch
+
 T, K = 4, 3
 
 
@@ -75,26 +77,6 @@ def test_frozen_parameters_are_left_out() -> None:
 # ---------- mode_agreement / sigma_statistics ----------
 
 
-def _batch(gt: torch.Tensor, valid: torch.Tensor) -> Batch:
-    b = gt.shape[0]
-    fut = torch.zeros(b, 2, T, 4)
-    fut[:, 0, :, :2] = gt
-    fv = torch.ones(b, 2, T, dtype=torch.bool)
-    fv[:, 0] = valid
-    return Batch(
-        agents_past=torch.zeros(b, 2, 21, 16),
-        agents_past_valid=torch.ones(b, 2, 21, dtype=torch.bool),
-        agents_future=fut,
-        agents_future_valid=fv,
-        agent_mask=torch.ones(b, 2, dtype=torch.bool),
-        agent_types=torch.zeros(b, 2, dtype=torch.long),
-        ego_slot=torch.ones(b, dtype=torch.long),
-        future_keyframe=torch.ones(b, T, dtype=torch.bool),
-        target_to_ego=torch.zeros(b, 3),
-        target_world=torch.zeros(b, 3, dtype=torch.float64),
-    )
-
-
 def _known_case() -> tuple[Prediction, Batch, dict[str, list[int]]]:
     """Four targets (the last without a valid future) with designed best / top / posterior modes.
 
@@ -128,7 +110,7 @@ def _known_case() -> tuple[Prediction, Batch, dict[str, list[int]]]:
         [[0.6, 0.3, 0.1], [0.2, 0.7, 0.1], [0.5, 0.2, 0.3], [0.1, 0.1, 0.8]], dtype=torch.float32
     )
     design = {"best": [0, 0, 2], "top": [0, 1, 0], "posterior": [0, 1, 2]}
-    return Prediction(traj, probs, None), _batch(gt, valid), design
+    return Prediction(traj, probs, None), target_batch(gt, valid), design
 
 
 def _reference_posterior(pred: Prediction, batch: Batch) -> list[int]:

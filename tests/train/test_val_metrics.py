@@ -13,6 +13,8 @@ from bevtraj.eval.metrics import paper_metrics_per_agent
 from bevtraj.prediction import Prediction
 from bevtraj.train.val_metrics import COLUMNS, PaperMetrics
 
+from .standin import target_batch
+
 T, K = 12, 10
 STATES = [*(f"sum_{c}" for c in COLUMNS), "count"]
 
@@ -26,22 +28,7 @@ def _case(b: int, seed: int, no_future: tuple[int, ...] = ()) -> tuple[Predictio
     valid[:, 0] = True
     for i in no_future:
         valid[i] = False
-    fut = torch.zeros(b, 2, T, 4)
-    fut[:, 0, :, :2] = gt
-    fv = torch.ones(b, 2, T, dtype=torch.bool)
-    fv[:, 0] = valid
-    batch = Batch(
-        agents_past=torch.zeros(b, 2, 21, 16),
-        agents_past_valid=torch.ones(b, 2, 21, dtype=torch.bool),
-        agents_future=fut,
-        agents_future_valid=fv,
-        agent_mask=torch.ones(b, 2, dtype=torch.bool),
-        agent_types=torch.zeros(b, 2, dtype=torch.long),
-        ego_slot=torch.ones(b, dtype=torch.long),
-        future_keyframe=torch.ones(b, T, dtype=torch.bool),
-        target_to_ego=torch.zeros(b, 3),
-        target_world=torch.zeros(b, 3, dtype=torch.float64),
-    )
+    batch = target_batch(gt, valid)
     scale = 6.0 * torch.rand(b, 1, 1, 1, generator=g)  # some targets missed, some not
     mu = gt[:, None] + scale * torch.randn(b, K, T, 2, generator=g)
     trajs = torch.cat((mu, torch.ones(b, K, T, 2), torch.zeros(b, K, T, 1)), -1)
