@@ -21,9 +21,11 @@ from bevtraj.data.map_crop import VectorMapConfig
 from bevtraj.data.schema import Batch, DataError, Scene, Window
 from bevtraj.data.vector_map import MapType, SceneMap
 from bevtraj.data.windows import make_sample
-from bevtraj.model.losses import best_mode, mode_errors, wta_terms
+from bevtraj.model.losses import mode_errors
 from bevtraj.prediction import Predictor
 from bevtraj.train.config import ConfigError, load_config
+
+from .wta_check import assert_weighted_wta_loss
 
 T, NOW = 100, 30
 LANE = int(MapType.LANE)
@@ -96,19 +98,7 @@ def test_loss_terms_are_the_weighted_wta_terms() -> None:
     net = HDMapBaseline(replace(SMALL, reg_weight=2.0, sigma_weight=0.5, cls_weight=3.0), num_modes=4)
     batch = batch_of([curve_scene(40.0, 10.0), curve_scene(25.0, 8.0)])
     batch.agents_future_valid[1, 0, 30:] = False
-    pred = net(batch)
-    out = net.loss(pred, batch)
-    gt, valid = batch.agents_future[:, 0, :, :2], batch.agents_future_valid[:, 0]
-    logits = pred.aux.layer_logits
-    assert isinstance(logits, list)
-    terms = wta_terms(pred.trajs, logits[0], gt, valid, best_mode(pred.trajs, gt, valid))
-    torch.testing.assert_close(out["reg"], 2.0 * terms["reg"])
-    torch.testing.assert_close(out["sigma"], 0.5 * terms["sigma"])
-    torch.testing.assert_close(out["cls"], 3.0 * terms["cls"])
-    torch.testing.assert_close(out["total"], out["reg"] + out["sigma"] + out["cls"])
-    out["total"].backward()
-    grads = [p.grad for p in net.parameters()]
-    assert all(g is not None and bool(torch.isfinite(g).all()) for g in grads)
+    assert_weighted_wta_loss(net, batch, reg=2.0, sigma=0.5, cls=3.0)
 
 
 def test_overfits_one_small_batch() -> None:

@@ -10,8 +10,10 @@ import torch
 from bevtraj.baselines.mlp import MLPBaseline, MLPConfig, mlp_inputs
 from bevtraj.conventions import DT, FUTURE_STEPS, NUM_AGENT_FEATURES, PAST_STEPS, AgentFeature
 from bevtraj.data.schema import Batch
-from bevtraj.model.losses import best_mode, mode_errors, wta_terms
+from bevtraj.model.losses import best_mode, mode_errors
 from bevtraj.prediction import Predictor
+
+from .wta_check import assert_weighted_wta_loss
 
 COLS = (AgentFeature.X, AgentFeature.Y, AgentFeature.VX, AgentFeature.VY,
         AgentFeature.SIN_HEADING, AgentFeature.COS_HEADING)  # fmt: skip
@@ -140,20 +142,7 @@ def test_loss_terms_are_the_weighted_wta_terms() -> None:
     model = MLPBaseline(cfg, num_modes=4)
     batch = make_batch()
     batch.agents_future_valid[1, 0, 30:] = False
-    pred = model(batch)
-    out = model.loss(pred, batch)
-    assert set(out) == {"reg", "sigma", "cls", "total"}
-    assert all(bool(torch.isfinite(v)) for v in out.values())
-    gt, valid = batch.agents_future[:, 0, :, :2], batch.agents_future_valid[:, 0]
-    logits = pred.aux.layer_logits
-    assert isinstance(logits, list)
-    terms = wta_terms(pred.trajs, logits[0], gt, valid, best_mode(pred.trajs, gt, valid))
-    torch.testing.assert_close(out["reg"], 2.0 * terms["reg"])
-    torch.testing.assert_close(out["sigma"], 0.5 * terms["sigma"])
-    torch.testing.assert_close(out["cls"], 3.0 * terms["cls"])
-    torch.testing.assert_close(out["total"], out["reg"] + out["sigma"] + out["cls"])
-    out["total"].backward()
-    assert all(p.grad is not None and bool(torch.isfinite(p.grad).all()) for p in model.parameters())
+    assert_weighted_wta_loss(model, batch, reg=2.0, sigma=0.5, cls=3.0)
 
 
 @pytest.mark.parametrize(
