@@ -1,4 +1,4 @@
-"""Pre-training of the sensor encoder on BEV map segmentation (paper Sec. IV-B), a plain torch loop.
+"""Pre-training of the sensor encoder on BEV map segmentation (paper Sec. IV-B), on the Lightning loop.
 
 The encoder (any mode) plus :class:`~bevtraj.model.sensor_encoder.seg_head.BEVSegHead` are trained
 against ``Batch.bev_labels`` (per-class sigmoid), with AdamW, linear warm-up then cosine decay,
@@ -13,15 +13,16 @@ dict (loadable with ``torch.load(weights_only=True)``):
 
 from __future__ import annotations
 
-import math
-import random
-from collections.abc import Callable, Iterable, Sized
+import io
+from collections.abc import Iterable, Iterator, Sized
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import lightning.pytorch as pl
 import numpy as np
 import torch
+from lightning.pytorch.callbacks import TQDMProgressBar
 from omegaconf import OmegaConf
 from torch import nn
 from torch.utils.data import DataLoader, Dataset, Subset
@@ -29,14 +30,9 @@ from torch.utils.data import DataLoader, Dataset, Subset
 from bevtraj.data.schema import Batch, DataError
 from bevtraj.model.sensor_encoder import SensorEncoder, SensorEncoderConfig, build_sensor_encoder
 from bevtraj.model.sensor_encoder.config import sensor_encoder_preset
-from bevtraj.model.sensor_encoder.seg_head import (
-    CLASS_NAMES,
-    BEVSegHead,
-    iou_counts,
-    iou_from_counts,
-    labels_to_grid,
-)
-from bevtraj.progress import progress as progress_bar
+from bevtraj.model.sensor_encoder.seg_head import BEVSegHead, labels_to_grid
+from bevtraj.train.checkpoint import atomic_write_bytes
+from bevtraj.train.segmentation_module import EpochHook, SegmentationModule, bev_labels
 
 CHECKPOINT_FORMAT = "bevtraj-sensor-pretrain-v1"
 
@@ -89,55 +85,6 @@ def build_segmentation_model(cfg: PretrainConfig) -> SegmentationModel:
     return SegmentationModel(encoder, BEVSegHead(encoder.out_channels, cfg.head_channels, loss=cfg.loss))
 
 
-def warmup_cosine(step: int, total: int, warmup: int, peak: float, final: float) -> float:
-    """Rate at optimizer step ``step``: linear warm-up to ``peak``, cosine to ``final`` at ``total``."""
-    if step < warmup:
-        return peak * (step + 1) / warmup
-    if step >= total:
-        return final
-    progress = (step - warmup) / max(1, total - warmup)
-    return final + 0.5 * (peak - final) * (1.0 + math.cos(math.pi * progress))
-
-
-def _labels(batch: Batch) -> torch.Tensor:
-    if batch.bev_labels is None:
-        raise DataError(
-            f"pretraining needs BEV labels but batch {batch.sample_ids[:2]} has none "
-            "(the source must provide Scene.bev_labels)"
-        )
-    return batch.bev_labels
-
-
-@torch.no_grad()
-def evaluate(
-    model: SegmentationModel,
-    batches: Iterable[Batch],
-    device: torch.device | str = "cpu",
-    threshold: float = 0.5,
-    progress: bool = False,
-) -> dict[str, float]:
-    """Per-class IoU (keys ``CLASS_NAMES``), their mean (``mean_iou``, NaN classes skipped) and ``loss``."""
-    model.eval()
-    inter = union = None
-    losses: list[float] = []
-    for batch in progress_bar(batches, desc="eval", unit="batch", enabled=progress, leave=False):
-        batch = batch.to(device)
-        logits = model(batch)
-        labels = labels_to_grid(_labels(batch), logits.shape[-1])
-        losses.append(float(model.head.loss(logits, labels)))
-        i, u = iou_counts(torch.sigmoid(logits), labels, threshold)
-        inter = i if inter is None else inter + i
-        union = u if union is None else union + u
-    if inter is None or union is None:
-        raise DataError("evaluate: the validation set is empty")
-    ious = iou_from_counts(inter, union)
-    out = {name: v for name, v in zip(CLASS_NAMES, ious, strict=True)}
-    seen = [v for v in ious if not math.isnan(v)]
-    out["mean_iou"] = float(np.mean(seen)) if seen else float("nan")
-    out["loss"] = float(np.mean(losses))
-    return out
-
-
 @dataclass
 class PretrainResult:
     """What :func:`pretrain` did: per-epoch history (train loss, validation IoU) and the model."""
@@ -147,6 +94,33 @@ class PretrainResult:
     checkpoint: Path | None
 
 
+def _trainer_devices(device: torch.device | str) -> tuple[str, int | list[int]]:
+    """Lightning's (accelerator, devices) for a torch device string such as ``cpu`` or ``cuda:1``."""
+    dev = torch.device(device)
+    if dev.type == "cuda":
+        return "gpu", [dev.index or 0]
+    return dev.type, 1
+
+
+class _Batches:
+    """One re-iterable of batches for Lightning, which would take a plain list for several loaders."""
+
+    def __init__(self, batches: Iterable[Batch]) -> None:
+        self.batches = batches
+
+    def __iter__(self) -> Iterator[Batch]:
+        return iter(self.batches)
+
+    def __len__(self) -> int:
+        if not isinstance(self.batches, Sized):
+            raise TypeError("the batches have no length")
+        return len(self.batches)
+
+
+def _loader(batches: Iterable[Batch]) -> Iterable[Batch]:
+    return batches if isinstance(batches, DataLoader) else _Batches(batches)
+
+
 def pretrain(
     cfg: PretrainConfig,
     train_batches: Iterable[Batch],
@@ -154,87 +128,64 @@ def pretrain(
     out: str | Path | None = None,
     device: torch.device | str = "cpu",
     progress: bool = True,
-    on_epoch: Callable[[int, dict[str, float]], None] | None = None,
+    on_epoch: EpochHook | None = None,
 ) -> PretrainResult:
-    """Train encoder + head on BEV segmentation; evaluate IoU per class after each epoch.
+    """Train encoder + head on BEV segmentation with Lightning; IoU per class after each epoch.
 
     Args:
         cfg: Settings.
         train_batches: Re-iterable training batches (e.g. a DataLoader) with ``bev_labels``.
         val_batches: Re-iterable validation batches.
-        out: Checkpoint path (written after every epoch), or None.
+        out: Checkpoint path (written atomically after every epoch), or None.
         device: Torch device.
-        progress: Show tqdm bars.
-        on_epoch: Called with (epoch, metrics) after each epoch.
+        progress: Show Lightning's progress bar.
+        on_epoch: Called with (epoch, metrics) after each epoch (after the checkpoint is written).
 
     Returns:
-        The trained model, the history and the checkpoint path.
+        The trained model (in eval mode), the history and the checkpoint path.
     """
     if cfg.epochs < 1:
         raise ValueError(f"pretrain: epochs must be >= 1, got {cfg.epochs}")
-    seed_everything(cfg.seed)
-    model = build_segmentation_model(cfg).to(device)
-    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    steps_per_epoch = len(train_batches) if isinstance(train_batches, Sized) else None
-    total = cfg.epochs * steps_per_epoch if steps_per_epoch else 0
-    warmup = round(cfg.warmup_fraction * total)
-    history: list[dict[str, float]] = []
+    for name, batches in (("training", train_batches), ("validation", val_batches)):
+        if isinstance(batches, Sized) and len(batches) == 0:
+            raise DataError(f"pretrain: the {name} set is empty")
+    pl.seed_everything(cfg.seed, verbose=False)
+    model = build_segmentation_model(cfg)
     path = Path(out) if out is not None else None
-    step = 0
-    for epoch in range(cfg.epochs):
-        model.train()
-        losses: list[float] = []
-        bar = progress_bar(
-            train_batches,
-            desc=f"pretrain epoch {epoch + 1}/{cfg.epochs}",
-            unit="batch",
-            enabled=progress,
-            total=steps_per_epoch,
-        )
-        for batch in bar:
-            lr = warmup_cosine(step, total, warmup, cfg.lr, cfg.final_lr) if total else cfg.lr
-            for group in optimizer.param_groups:
-                group["lr"] = lr
-            batch = batch.to(device)
-            logits = model(batch)
-            loss = model.head.loss(logits, _labels(batch))
-            if not torch.isfinite(loss):
-                raise FloatingPointError(
-                    f"pretrain: non-finite loss at step {step} (batch {batch.sample_ids[:2]})"
-                )
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            if cfg.grad_clip > 0:
-                nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-            optimizer.step()
-            step += 1
-            losses.append(float(loss.detach()))
-            bar.set_postfix(loss=f"{losses[-1]:.4f}", lr=f"{lr:.1e}")
-        if not losses:
-            raise DataError("pretrain: the training set is empty")
-        metrics = {"epoch": float(epoch + 1), "train_loss": float(np.mean(losses))}
-        metrics.update(
-            {f"val_{k}": v for k, v in evaluate(model, val_batches, device, cfg.threshold).items()}
-        )
-        history.append(metrics)
+
+    def after_epoch(epoch: int, metrics: dict[str, float]) -> None:
         if path is not None:
-            save_checkpoint(path, model, cfg, epoch + 1, history)
+            save_checkpoint(path, model, cfg, epoch, module.history)
         if on_epoch is not None:
-            on_epoch(epoch + 1, metrics)
-    return PretrainResult(model=model, history=history, checkpoint=path)
+            on_epoch(epoch, metrics)
 
-
-def seed_everything(seed: int) -> None:
-    random.seed(seed)
-    np.random.seed(seed)  # noqa: NPY002 - seeds code that uses the legacy global generator
-    torch.manual_seed(seed)
+    module = SegmentationModule(model, cfg, after_epoch)
+    accelerator, devices = _trainer_devices(device)
+    trainer = pl.Trainer(
+        accelerator=accelerator,
+        devices=devices,
+        max_epochs=cfg.epochs,
+        gradient_clip_val=cfg.grad_clip or None,
+        gradient_clip_algorithm="norm",
+        num_sanity_val_steps=0,
+        logger=False,
+        enable_checkpointing=False,
+        enable_model_summary=False,
+        enable_progress_bar=progress,
+        callbacks=[TQDMProgressBar(refresh_rate=1)] if progress else [],
+        use_distributed_sampler=False,
+    )
+    trainer.fit(module, train_dataloaders=_loader(train_batches), val_dataloaders=_loader(val_batches))
+    if len(module.history) < cfg.epochs:
+        raise DataError(f"pretrain: {len(module.history)} of {cfg.epochs} epochs validated (empty batches?)")
+    model.eval()
+    return PretrainResult(model=model, history=module.history, checkpoint=path)
 
 
 def save_checkpoint(
     path: Path, model: SegmentationModel, cfg: PretrainConfig, epoch: int, history: list[dict[str, float]]
 ) -> None:
     """Write the checkpoint (see the module docstring) atomically."""
-    path.parent.mkdir(parents=True, exist_ok=True)
     state = {
         "format": CHECKPOINT_FORMAT,
         "encoder_config": OmegaConf.to_container(OmegaConf.structured(cfg.encoder)),
@@ -244,9 +195,9 @@ def save_checkpoint(
         "epoch": epoch,
         "history": history,
     }
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(state, tmp)
-    tmp.replace(path)
+    buffer = io.BytesIO()
+    torch.save(state, buffer)
+    atomic_write_bytes(path, buffer.getvalue())
 
 
 def read_pretrain_checkpoint(path: str | Path) -> dict[str, Any]:
@@ -387,5 +338,5 @@ def predict_first_sample(model: SegmentationModel, batch: Batch) -> tuple[np.nda
     model.eval()
     logits = model(batch)
     probs = torch.sigmoid(logits[0]).cpu().numpy()
-    labels = labels_to_grid(_labels(batch), logits.shape[-1])[0].cpu().numpy()
+    labels = labels_to_grid(bev_labels(batch), logits.shape[-1])[0].cpu().numpy()
     return labels, probs

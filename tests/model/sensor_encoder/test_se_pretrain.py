@@ -126,6 +126,34 @@ def test_missing_labels_and_bad_checkpoints_are_reported(tmp_path: Path) -> None
         read_pretrain_checkpoint(bad)
 
 
+def test_empty_sets_are_refused_and_the_rate_follows_the_warmup_cosine(tmp_path: Path) -> None:
+    from bevtraj.data.schema import DataError
+    from bevtraj.train.schedule import WarmupCosine
+
+    cfg = PretrainConfig(
+        encoder=sensor_encoder_preset("tiny", mode="lidar"), head_channels=8, epochs=2, warmup_fraction=0.25
+    )
+    batches = [synthetic_road_batch(1, points=200, seed=s) for s in range(2)]
+    with pytest.raises(DataError, match="training set is empty"):
+        pretrain(cfg, [], batches, progress=False)
+    with pytest.raises(DataError, match="validation set is empty"):
+        pretrain(cfg, batches, [], progress=False)
+    rates: list[float] = []
+    step = torch.optim.AdamW.step
+
+    def record(self: torch.optim.AdamW, *args: object, **kwargs: object) -> object:
+        rates.append(self.param_groups[0]["lr"])
+        return step(self, *args, **kwargs)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(torch.optim.AdamW, "step", record)
+        pretrain(cfg, batches, batches[:1], progress=False)
+    # 2 epochs x 2 batches: warm-up of round(0.25 * 4) = 1 step, then the cosine to final_lr.
+    expected = WarmupCosine(cfg.lr, cfg.final_lr, 1, 4)
+    assert rates == [expected(i) for i in range(4)]
+    assert rates[0] == cfg.lr and rates[-1] < cfg.lr
+
+
 def test_the_first_sample_is_predicted_in_eval_mode_and_both_pictures_are_drawn(tmp_path: Path) -> None:
     from bevtraj.data.schema import DataError
 
