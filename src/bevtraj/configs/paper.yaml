@@ -1,4 +1,5 @@
-# The paper's model and recipe (Kong et al., Sec. IV-B): D = 256, K = 10, BEV 512 x 128 x 128,
+# The paper's model and recipe (Kong et al., Sec. IV-B). `preset: paper` takes the model and
+# sensor-encoder sizes from presets/paper.yaml (D = 256, K = 10, BEV 512 x 128 x 128); the recipe is
 # AdamW (wd 0.01), lr 0 -> 1e-4 over 3 epochs then cosine to 5e-6 at epoch 15, batch 8 on 4 GPUs.
 # Dataset-specific files (nuscenes.yaml, av2.yaml) extend this one.
 preset: paper

@@ -39,9 +39,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-from bevtraj.conventions import BEV_RANGE_M, BEV_SIZE, FUTURE_STEPS, PAST_STEPS, BEVClass
+from bevtraj.conventions import BEV_RANGE_M, BEV_SIZE, FUTURE_STEPS, PAST_STEPS
 from bevtraj.geometry import BEVGrid
-from bevtraj.model.scene_encoder.config import BDAConfig, EncoderConfig, encoder_preset
+from bevtraj.model.presets import preset_config
+from bevtraj.model.scene_encoder.config import BDAConfig, EncoderConfig
 from bevtraj.nn.global_attention import BEV_ATTENTIONS
 
 SGCP_REFERENCES: tuple[str, ...] = ("ego", "target", "both")
@@ -291,63 +292,10 @@ def resolve(cfg: ModelConfig) -> ModelConfig:
 
 
 def model_preset(name: str) -> ModelConfig:
-    """``"paper"``: the paper's sizes; ``"tiny"``: trains on 2 CPU cores in minutes.
+    """The ``model`` section of ``bevtraj/configs/presets/NAME.yaml`` on the defaults, resolved.
 
-    paper: D = 256, K = 10, T = 60, BEV 512 x 128 x 128 over ±51.2 m, Pre-Encoder 2 layers, encoder
-    BDA 256 tokens x 3 layers, 6 local-attention layers, SGCP with a 256-token decoder BDA, 5 ITR
-    layers; the paper's training recipe (no recipe switch on). tiny: D = 64, K = 6, BEV 64 x 64
-    (C = the label raster's channels), 1-2 layers each, 32 BDA tokens, and the recipe the CPU
-    measurements support (benchmarks/recipe_ablation.py): ``normalize``, ``decoder.anchor="goal"``,
-    ``decoder.cumulative``, ``decoder.steps_per_token=5``, one Pre-Encoder layer pair, and the loss
-    switches ``loss.mode_target="best"``, ``loss.goal_loss="smooth_l1"``, ``loss.kl_weight=30``
-    (``loss=paper`` in a config restores the paper's losses exactly).
+    ``"paper"``: the paper's sizes (D = 256, K = 10, T = 60, BEV 512 x 128 x 128 over ±51.2 m, ...) and
+    its recipe with no switch on. ``"tiny"``: D = 64, K = 6, BEV 64 x 64, 1-2 layers each, and the
+    recipe the CPU measurements support (``loss=paper`` in a config restores the paper's losses).
     """
-    if name == "paper":
-        return resolve(ModelConfig(encoder=encoder_preset("paper")))
-    if name == "tiny":
-        enc = encoder_preset("tiny")
-        enc = replace(
-            enc,
-            local_layers=1,
-            pre_encoder_layers=1,
-            dropout=0.0,
-            bda=replace(enc.bda, num_layers=1, dropout=0.0),
-        )
-        dec = DecoderConfig(
-            num_heads=4,
-            ffn_dim=128,
-            dropout=0.0,
-            num_points=4,
-            history_step_dim=16,
-            sgcp_layers=1,
-            sgcp_bda=BDAConfig(
-                num_queries=32,
-                num_layers=1,
-                num_heads=4,
-                num_points=4,
-                ffn_dim=128,
-                dropout=0.0,
-                learnable_reference=False,
-            ),
-            num_refine_layers=2,
-            bottleneck_dim=8,
-            cls_step_dim=4,
-            anchor="goal",
-            cumulative=True,
-            steps_per_token=5,
-        )
-        cfg = ModelConfig(
-            d_model=64,
-            num_modes=6,
-            bev_channels=len(BEVClass),
-            bev_size=64,
-            bev_norm_groups=8,
-            normalize=True,
-            encoder=enc,
-            decoder=dec,
-            # Measured at the demo budget (docs/training.md): probabilities trained toward the best
-            # mode with 3x the weight, and a goal loss that does not let far goals swamp the rest.
-            loss=LossConfig(mode_target="best", goal_loss="smooth_l1", kl_weight=30.0),
-        )
-        return resolve(cfg)
-    raise ValueError(f"unknown model preset {name!r} (expected 'paper' or 'tiny')")
+    return resolve(preset_config(name, "model", ModelConfig()))

@@ -32,12 +32,12 @@ from bevtraj.conventions import MAX_AGENTS
 from bevtraj.data.map_crop import VectorMapConfig
 from bevtraj.errors import InputError
 from bevtraj.model.config import LOSS_RECIPES, ModelConfig, loss_preset, model_preset, resolve
+from bevtraj.model.presets import PRESETS
 from bevtraj.model.sensor_encoder.config import SensorEncoderConfig, sensor_encoder_preset
 from bevtraj.train.checkpoint import atomic_write_text
 from bevtraj.train.derived import contradiction, set_followers
 from bevtraj.train.schedule import OptimConfig
 
-PRESETS: tuple[str, ...] = ("tiny", "paper")
 ARCHITECTURES: tuple[str, ...] = ("bevtraj", "mlp", "hdmap")
 ROOT_REQUIRED: tuple[str, ...] = ("nuscenes", "av2", "scenarionet")
 """Sources whose data lives in a user folder (``data.root`` must be set)."""

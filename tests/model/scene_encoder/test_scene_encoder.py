@@ -9,7 +9,8 @@ import torch
 from bevtraj.conventions import FUTURE_STEPS, NUM_AGENT_FEATURES, PAST_STEPS, AgentFeature
 from bevtraj.data.schema import Batch
 from bevtraj.geometry import SE2
-from bevtraj.model.scene_encoder.config import BDAConfig, EncoderConfig, encoder_preset
+from bevtraj.model.config import model_preset
+from bevtraj.model.scene_encoder.config import BDAConfig, EncoderConfig
 from bevtraj.model.scene_encoder.encoder import SceneContextEncoder, last_valid_position
 
 D = 16
@@ -191,7 +192,7 @@ def test_bad_input_raises_before_computing() -> None:
 
 
 def test_presets() -> None:
-    paper, tiny = encoder_preset("paper"), encoder_preset("tiny")
+    paper, tiny = model_preset("paper").encoder, model_preset("tiny").encoder
     assert (paper.d_model, paper.bda.num_queries, paper.bda.num_layers, paper.local_layers) == (
         256,
         256,
@@ -203,7 +204,7 @@ def test_presets() -> None:
     enc = SceneContextEncoder(tiny).eval()
     out = enc(make_batch(), torch.randn(2, 64, 16, 16))
     assert out.agent_features.shape == (2, 5, 64) and out.bda_tokens.shape == (2, 32, 64)
-    with pytest.raises(ValueError, match="unknown encoder preset"):
-        encoder_preset("huge")
+    with pytest.raises(ValueError, match="unknown model preset 'huge'"):
+        model_preset("huge")
     with pytest.raises(ValueError, match=r"bda\.d_model"):
         SceneContextEncoder(EncoderConfig(d_model=64))

@@ -6,7 +6,7 @@ The BDA lives here because the paper introduces it in the encoder; the decoder's
 Candidate Proposal reuses it (:mod:`bevtraj.model.decoder.sgcp`)."""
 
 from bevtraj.model.scene_encoder.bda import BDAOutput, BEVDeformableAggregation
-from bevtraj.model.scene_encoder.config import BDAConfig, EncoderConfig, encoder_preset
+from bevtraj.model.scene_encoder.config import BDAConfig, EncoderConfig
 from bevtraj.model.scene_encoder.dense_future import DenseFuture
 from bevtraj.model.scene_encoder.encoder import SceneContext, SceneContextEncoder, last_valid_position
 from bevtraj.model.scene_encoder.pointnet import PointNetEncoder, masked_max
@@ -22,7 +22,6 @@ __all__ = [
     "PreEncoder",
     "SceneContext",
     "SceneContextEncoder",
-    "encoder_preset",
     "last_valid_position",
     "masked_max",
 ]

@@ -3,7 +3,8 @@
 Plain dataclasses with defaults, usable as OmegaConf structured configs. Defaults are the paper's
 sizes (Sec. IV-B: D = 256, 2 Pre-Encoder layers, 256 BDA queries x 3 layers, 6 local-attention
 layers); where the paper is silent the authors' release fills in (8 heads x 6 points, FFN 512 in BDA,
-k = 7 neighbours, sine temperature 20 for BDA positions). ``encoder_preset("tiny")`` is the CPU size.
+k = 7 neighbours, sine temperature 20 for BDA positions). The ``tiny`` preset
+(``configs/presets/tiny.yaml``) is the CPU size.
 """
 
 from __future__ import annotations
@@ -107,20 +108,3 @@ class EncoderConfig:
     pe_temperature: float = 10000.0
     position_scale_m: float = BEV_RANGE_M
     dropout: float = 0.1
-
-
-def encoder_preset(name: str) -> EncoderConfig:
-    """``"paper"`` (the paper's sizes) or ``"tiny"`` (D = 64, CPU-friendly)."""
-    if name == "paper":
-        return EncoderConfig()
-    if name == "tiny":
-        return EncoderConfig(
-            d_model=64,
-            pre_encoder_heads=4,
-            pre_encoder_ffn_dim=128,
-            bda=BDAConfig(d_model=64, num_queries=32, num_layers=2, num_heads=4, num_points=4, ffn_dim=128),
-            local_layers=2,
-            local_heads=4,
-            local_ffn_dim=128,
-        )
-    raise ValueError(f"unknown encoder preset {name!r} (expected 'paper' or 'tiny')")

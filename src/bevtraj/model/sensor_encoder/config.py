@@ -12,6 +12,7 @@ from typing import Any
 
 from bevtraj.conventions import BEV_RANGE_M, BEV_SIZE, BEVClass
 from bevtraj.geometry import BEVGrid
+from bevtraj.model.presets import preset_config
 
 MODES: tuple[str, ...] = ("fused", "lidar", "camera", "precomputed", "labels")
 
@@ -245,7 +246,7 @@ def _check_divisible(name: str, value: int, by: int) -> None:
 
 
 def sensor_encoder_preset(name: str, **overrides: Any) -> SensorEncoderConfig:
-    """The ``"paper"`` or ``"tiny"`` configuration, with optional top-level field overrides.
+    """The ``sensor`` section of ``bevtraj/configs/presets/NAME.yaml`` on the defaults, plus overrides.
 
     Args:
         name: Preset name.
@@ -254,40 +255,7 @@ def sensor_encoder_preset(name: str, **overrides: Any) -> SensorEncoderConfig:
     Returns:
         A validated :class:`SensorEncoderConfig`.
     """
-    if name == "paper":
-        cfg = SensorEncoderConfig()
-    elif name == "tiny":
-        cfg = SensorEncoderConfig(
-            bev_size=64,
-            out_channels=32,
-            fuser_channels=32,
-            neck_channels=[32, 64],
-            neck_layers=[1, 1],
-            neck_strides=[1, 2],
-            neck_upsample_channels=[16, 16],
-            lidar=LidarConfig(
-                pillar_factor=1,
-                pillar_channels=16,
-                backbone_channels=[16, 32],
-                backbone_layers=[1, 1],
-                backbone_strides=[1, 2],
-                upsample_channels=[16, 16],
-            ),
-            camera=CameraConfig(
-                image_height=64,
-                image_width=112,
-                backbone_channels=[8, 16, 32, 32],
-                backbone_blocks=[1, 1, 1, 1],
-                feature_channels=32,
-                depth_min=1.0,
-                depth_max=52.0,
-                depth_step=3.0,
-                bev_channels=16,
-                bev_factor=1,
-            ),
-        )
-    else:
-        raise ValueError(f"unknown sensor encoder preset {name!r}; known presets: paper, tiny")
+    cfg = preset_config(name, "sensor", SensorEncoderConfig())
     for key, value in overrides.items():
         if not hasattr(cfg, key):
             raise ValueError(f"SensorEncoderConfig has no field {key!r}")
