@@ -87,6 +87,9 @@ class EncoderConfig:
         pe_temperature: Sine-encoding base for token positions in local attention.
         position_scale_m: Metres mapped to 1 by the token-position sine encoding.
         dropout: Dropout throughout.
+        target_patch: Points per side of the target-centred BEV patch added to the target's feature
+            (:mod:`bevtraj.model.scene_encoder.target_patch`; a multiple of 4; 0 = off, the paper).
+        target_patch_m: Half side R of that patch (x from -R/2 to 3R/2 ahead of the target, y ±R).
     """
 
     d_model: int = 256
@@ -108,3 +111,5 @@ class EncoderConfig:
     pe_temperature: float = 10000.0
     position_scale_m: float = BEV_RANGE_M
     dropout: float = 0.1
+    target_patch: int = 0
+    target_patch_m: float = 32.0

@@ -16,13 +16,14 @@ from torch import nn
 
 from bevtraj.conventions import AgentFeature
 from bevtraj.data.schema import Batch
-from bevtraj.geometry import se2_apply_inverse
+from bevtraj.geometry import BEVGrid, se2_apply_inverse
 from bevtraj.model.scaling import output_scale
 from bevtraj.model.scene_encoder.bda import BEVDeformableAggregation
 from bevtraj.model.scene_encoder.config import EncoderConfig
 from bevtraj.model.scene_encoder.dense_future import DenseFuture
 from bevtraj.model.scene_encoder.pointnet import PointNetEncoder
 from bevtraj.model.scene_encoder.pre_encoder import PreEncoder
+from bevtraj.model.scene_encoder.target_patch import TargetPatch
 from bevtraj.nn.local_attention import LocalSelfAttention
 from bevtraj.nn.mlp import MLP
 from bevtraj.nn.positional import sine_embedding
@@ -98,6 +99,17 @@ class SceneContextEncoder(nn.Module):
         self.pre_encoder = PreEncoder(cfg)
         self.pointnet = PointNetEncoder(cfg.d_model, cfg.pointnet_layers)
         self.bda = BEVDeformableAggregation(cfg.bda) if cfg.use_bda else None
+        self.target_patch = (
+            TargetPatch(
+                cfg.d_model,
+                cfg.bda.value_dim or cfg.d_model,
+                BEVGrid(range_m=cfg.bda.range_m, size=cfg.bda.grid_size),
+                cfg.target_patch,
+                cfg.target_patch_m,
+            )
+            if cfg.use_bda and cfg.target_patch > 0
+            else None
+        )
         self.layers = nn.ModuleList(LocalEncoderLayer(cfg) for _ in range(cfg.local_layers))
         self.dense_future = DenseFuture(
             cfg.d_model, cfg.future_steps, cfg.dropout, scale_m=output_scale(cfg.normalize)
@@ -170,6 +182,9 @@ class SceneContextEncoder(nn.Module):
         steps = self.pre_encoder(past, step_valid)
         agents = self.pointnet(steps, step_valid)  # A (B, N, D)
         agent_pos = last_valid_position(past, step_valid)
+        if self.target_patch is not None and bev is not None:  # the target is slot 0
+            patch = self.target_patch(bev, batch.target_to_ego, frames)
+            agents = torch.cat((agents[:, :1] + patch[:, None], agents[:, 1:]), 1)
 
         if self.bda is not None and bev is not None:
             out = self.bda(bev)
