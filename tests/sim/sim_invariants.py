@@ -128,7 +128,45 @@ def edge_problems(w: World) -> list[str]:
     return out
 
 
-ALL_CHECKS = (overlap_problems, off_road_problems, kinematic_problems, ego_problems, edge_problems)
+def stop_line_crossings(w: World) -> list[tuple[int, int, int, int]]:
+    """(junction, phase, agent, step) for every moving vehicle whose centre crosses the stop line of
+    an arm lane into a signalised junction (from behind the line to on or past it, within half a
+    lane of the lane's end point), found from the tracks and the lane geometry alone."""
+    tr, net, sig = w.tracks, w.network, w.tracks.signals
+    out = []
+    for ln in net.lanes:
+        if ln.kind != "arm" or ln.junction not in sig.lights or not ln.successors:
+            continue
+        phase = sig.phase[ln.successors[0]]
+        p, h = ln.xy[-1], float(ln.heading[-1])
+        u, n = np.array([np.cos(h), np.sin(h)]), np.array([-np.sin(h), np.cos(h)])
+        for a in _moving(w):
+            rel = tr.positions[a] - p
+            along, across = rel @ u, rel @ n
+            ok = tr.valid[a, 1:] & tr.valid[a, :-1] & (np.abs(across[1:]) < net.lane_width / 2)
+            hit = ok & (along[:-1] < 0) & (along[1:] >= 0)
+            out += [(ln.junction, phase, int(a), int(t) + 1) for t in np.flatnonzero(hit)]
+    return out
+
+
+def signal_problems(w: World) -> list[str]:
+    """Vehicles that cross a signalised stop line while the crossing phase has green."""
+    sig = w.tracks.signals
+    out = []
+    for j, phase, a, t in stop_line_crossings(w):
+        if sig.lights[j].state(1 - phase, t * DT) == "green":
+            out.append(f"seed {w.seed} agent {a}: crosses junction {j}'s line at step {t} against the light")
+    return out
+
+
+ALL_CHECKS = (
+    overlap_problems,
+    off_road_problems,
+    kinematic_problems,
+    ego_problems,
+    edge_problems,
+    signal_problems,
+)
 
 
 def all_problems(w: World) -> list[str]:

@@ -23,6 +23,13 @@ from bevtraj.sim.config import SensorConfig, WorldConfig
         ({"roundabout_radius_m": (20.0, 14.0)}, "roundabout_radius_m must have min <= max"),
         ({"p_roundabout": -0.1}, "p_roundabout"),
         ({"map_size_m": -10.0}, "map_size_m"),
+        ({"p_curve": 1.2}, "p_curve"),
+        ({"bend_radius_m": (10.0, 900.0)}, "bend_radius_m must lie in [25.0, 100000.0]"),
+        ({"p_straight_bend": -0.5}, "p_straight_bend"),
+        ({"p_stop_sign": 2.0}, "p_stop_sign"),
+        ({"p_signal": -1.0}, "p_signal"),
+        ({"speed_class_shares": (0.5, 0.6, 0.2)}, "speed_class_shares must be 3 shares"),
+        ({"speed_class_shares": (0.5, 0.5)}, "speed_class_shares"),
     ],
 )
 def test_invalid_world_config_is_refused(changes: dict, needle: str) -> None:

@@ -14,7 +14,13 @@ from typing import Any
 
 from bevtraj.conventions import BEV_RANGE_M, BEV_SIZE, DT, FUTURE_STEPS, PAST_STEPS
 from bevtraj.geometry import BEVGrid
-from bevtraj.sim.parameters import EGO_MIN_SPEED, EGO_ROUTE_EXTRA_M, EGO_ROUTE_SLACK, MIN_VEHICLE_SPACING_M
+from bevtraj.sim.parameters import (
+    EGO_MIN_SPEED,
+    EGO_ROUTE_EXTRA_M,
+    EGO_ROUTE_SLACK,
+    MIN_VEHICLE_SPACING_M,
+    SPEED_CLASSES,
+)
 
 LAYOUTS: tuple[str, ...] = ("road", "t_junction", "cross", "double", "roundabout")
 """Road-network templates: one curved road, a T junction, a 4-way junction, two linked junctions, and
@@ -116,6 +122,16 @@ class WorldConfig:
         lanes_per_direction: (min, max) lanes per travel direction (1 or 2).
         lane_width_m: Lane width.
         curve_radius_m: (min, max) radius of curved road sections (centreline).
+        p_curve: Share of the road pieces beyond a junction approach that are curves of
+            ``curve_radius_m``; the others are straights or gentle bends of ``bend_radius_m``.
+        bend_radius_m: (min, max) radius of the gentle bends of the straight pieces (at least
+            ``curve_radius_m`` min).
+        p_straight_bend: Share of the straight pieces that bend gently (the others are exactly straight).
+        p_stop_sign: Share of plain junctions (not roundabouts) with stop signs on every arm.
+        p_signal: Share of the other plain junctions with traffic lights (fixed-time, two phases);
+            the rest give way by reservation (first come, first served).
+        speed_class_shares: Shares of scenes whose roads are residential, urban or arterial (the
+            desired speeds of their traffic and ego, see ``parameters.SPEED_CLASS_FACTORS``).
         sidewalk_width_m: Sidewalk width beyond the curb.
         num_vehicles: (min, max) moving vehicles at the start (the ego included).
         num_pedestrians: (min, max) pedestrians.
@@ -143,6 +159,12 @@ class WorldConfig:
     lanes_per_direction: tuple[int, int] = (1, 2)
     lane_width_m: float = 3.5
     curve_radius_m: tuple[float, float] = (25.0, 150.0)
+    p_curve: float = 0.25
+    bend_radius_m: tuple[float, float] = (600.0, 3000.0)
+    p_straight_bend: float = 0.5
+    p_stop_sign: float = 0.15
+    p_signal: float = 0.5
+    speed_class_shares: tuple[float, float, float] = (0.3, 0.4, 0.3)
     sidewalk_width_m: float = 2.5
     num_vehicles: tuple[int, int] = (10, 22)
     num_pedestrians: tuple[int, int] = (4, 12)
@@ -199,6 +221,23 @@ class WorldConfig:
         _check(
             self.curve_radius_m[1] <= 10 * self.map_size_m,
             f"curve_radius_m max {self.curve_radius_m[1]} is far larger than the map ({self.map_size_m} m)",
+        )
+        _check(0 <= self.p_curve <= 1, f"p_curve must be a probability in [0, 1], got {self.p_curve}")
+        _check_range("bend_radius_m", self.bend_radius_m, self.curve_radius_m[0], 1e5)
+        _check(
+            0 <= self.p_straight_bend <= 1,
+            f"p_straight_bend must be a probability in [0, 1], got {self.p_straight_bend}",
+        )
+        for name in ("p_stop_sign", "p_signal"):
+            p = getattr(self, name)
+            _check(0 <= p <= 1, f"{name} must be a probability in [0, 1], got {p}")
+        shares = self.speed_class_shares
+        _check(
+            len(shares) == len(SPEED_CLASSES)
+            and all(math.isfinite(p) and p >= 0 for p in shares)
+            and abs(sum(shares) - 1) < 1e-6,
+            f"speed_class_shares must be {len(SPEED_CLASSES)} shares >= 0 summing to 1 "
+            f"({', '.join(SPEED_CLASSES)}), got {shares}",
         )
         for name in ("num_vehicles", "num_pedestrians", "num_cyclists", "num_parked"):
             value = getattr(self, name)
@@ -339,7 +378,7 @@ PRESETS: tuple[str, ...] = ("default", "demo", "tiny")
 PARKING_WIDTH_M = 2.4
 """Asphalt strip between the outer lane and the curb (parked cars stand there)."""
 
-GENERATOR_VERSION = "sim-3"
+GENERATOR_VERSION = "sim-4"
 """Bumped whenever generation changes, so stale caches are never reused."""
 
 

@@ -13,7 +13,8 @@ import numpy as np
 A_LAT = 2.2
 """Comfortable lateral acceleration (m/s^2): the curvature speed limit."""
 B_COMF = 2.0
-"""Comfortable braking (m/s^2)."""
+"""Comfortable braking (m/s^2) the routes and junctions plan with (advisory speeds, start speeds,
+when to ask for a junction); each driver's own IDM braking is drawn from ``DRIVER_B_COMF``."""
 A_MIN = -8.0
 """Hardest braking (m/s^2)."""
 JERK = 12.0
@@ -22,6 +23,17 @@ S0 = 2.5
 """IDM stand-still gap (m)."""
 HEADWAY = 1.3
 """IDM time headway (s)."""
+DRIVER_A_MAX = {"car": (1.5, 3.5), "van": (1.3, 2.8), "truck": (0.8, 1.5)}
+"""IDM maximum acceleration range (m/s^2) of a driver, per vehicle class (drawn uniformly: from a
+laden truck to a brisk car; a mid-size car does 0-50 km/h in about 5-8 s)."""
+DRIVER_B_COMF = (1.5, 3.5)
+"""IDM comfortable braking range (m/s^2) of a driver (calm to brisk; emergency braking is ``A_MIN``)."""
+SPEED_WANDER = 0.1
+"""Standard deviation of a driver's slowly wandering desired-speed factor (humans do not hold a
+constant speed); clipped to ``1 +- 2.5`` of it, and never above 1 for the ego (its route is sized
+for its desired speed)."""
+SPEED_WANDER_S = 4.0
+"""Time constant (s) of the wandering desired speed (an Ornstein-Uhlenbeck process)."""
 LOOK = np.arange(-24.0, 66.0, 2.0)
 """Path samples around a vehicle (m along its route) searched for leaders and lane-change gaps."""
 
@@ -36,6 +48,20 @@ ROUTE_TRIES = 4
 """Random walks tried from one placement before the spot is given up."""
 MIN_ROUTE_M = 10.0
 """Shortest route a placed vehicle may get."""
+STRAIGHT_WEIGHT = 1.7
+"""A junction connector that goes straight on is chosen this many times as often as a turn (most
+traffic on a through road stays on it)."""
+
+# Traffic signals (fixed-time, two phases: the arms of one road axis, then the crossing ones).
+SIGNAL_GREEN_S = (10.0, 25.0)
+"""Green time range of a phase (drawn per junction and phase)."""
+SIGNAL_AMBER_S = 3.0
+"""Amber time: a vehicle that can stop at ``SIGNAL_STOP_DECEL`` stops, the others go on."""
+SIGNAL_ALL_RED_S = 2.0
+"""All-red clearance between the phases."""
+SIGNAL_STOP_DECEL = 3.5
+"""Deceleration (m/s^2) a vehicle needs to stop at the line at most for amber to stop it (after a
+0.4 s reaction at its speed and 1 m of slack); braking hard at amber is common."""
 
 # Roundabouts.
 EXIT_ROOM_M = 16.0
@@ -49,11 +75,15 @@ VEHICLE_CLASSES = {  # (probability, length, width, height ranges (m), desired s
     "van": (0.26, (4.7, 5.6), (1.9, 2.1), (1.8, 2.3), (8.5, 12.5)),
     "truck": (0.12, (8.0, 11.0), (2.4, 2.55), (3.0, 3.6), (7.5, 11.0)),
 }
-"""Vehicle classes of the traffic."""
-A_MAX_TRUCK = 1.2
-"""IDM maximum acceleration of a truck (m/s^2)."""
+"""Vehicle classes of the traffic; the desired speeds are those of an ``urban`` road and are scaled
+by the scene's ``SPEED_CLASS_FACTORS``."""
+SPEED_CLASSES = ("residential", "urban", "arterial")
+"""Road speed classes a scene is drawn from (shares: ``WorldConfig.speed_class_shares``)."""
+SPEED_CLASS_FACTORS = (0.7, 1.0, 1.4)
+"""Desired speed factor of each speed class (vehicles and the ego, not cyclists): an arterial car
+wants 12.6-18.9 m/s (45-68 km/h), a residential one 6.3-9.5 m/s."""
 A_MAX_VEHICLE = 2.0
-"""IDM maximum acceleration of a car or van, the ego included (m/s^2)."""
+"""IDM maximum acceleration of the ego (m/s^2); other vehicles draw theirs from ``DRIVER_A_MAX``."""
 START_SPEED_FRACTION = (0.7, 1.0)
 """A placed vehicle starts at this fraction (drawn) of its desired or advisory speed."""
 CYCLIST_SIZE_M = (1.8, 0.7, 1.7)
@@ -84,7 +114,8 @@ EGO_ROUTE_EXTRA_M = 15.0
 EGO_SIZE_M = ((4.4, 4.9), (1.8, 1.95), (1.5, 1.7))
 """Length, width and height ranges of the ego car."""
 EGO_SPEED = (8, 12)
-"""Desired speed range of the ego (m/s), lowered when its route is short."""
+"""Desired speed range of the ego (m/s) on an urban road, scaled by the scene's speed class factor
+and lowered when its route is short."""
 EGO_PLACEMENT_TRIES = 60
 """Random spots tried for the ego before every spot in the ego square is tried."""
 EGO_FALLBACK_TRIES = 80

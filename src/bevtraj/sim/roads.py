@@ -192,16 +192,8 @@ def _turtle(
     total = 0.0
     while True:
         if not segments:
-            if rng.random() < 0.55:
-                radius = rng.uniform(*cfg.curve_radius_m)
-                angle = np.deg2rad(rng.uniform(15, 70))
-                sign = rng.choice([-1.0, 1.0])
-                if abs(turned + sign * angle) > np.deg2rad(100):
-                    sign = -sign
-                turned += sign * angle
-                segments.append((radius * angle, 0.0 if straight else sign / radius))
-            else:
-                segments.append((rng.uniform(15, 60), 0.0))
+            piece, turned = _road_piece(rng, cfg, turned)
+            segments.append((piece[0], 0.0 if straight else piece[1]))
         length, kappa = segments.pop(0)
         n = max(int(length / 0.25), 1)
         ds = length / n
@@ -214,6 +206,37 @@ def _turtle(
             entered = entered or not outside
             if (entered and outside) or total > 4 * limit:
                 return resample_uniform(np.asarray(pts), STEP_M)
+
+
+def _road_piece(
+    rng: np.random.Generator, cfg: WorldConfig, turned: float
+) -> tuple[tuple[float, float], float]:
+    """One piece of a road beyond its junction approach: a curve (share ``cfg.p_curve``) of 15-70
+    degrees with a radius of ``cfg.curve_radius_m``, else a straight of 30-120 m that bends gently
+    (radius ``cfg.bend_radius_m``) in ``cfg.p_straight_bend`` of the draws.
+
+    Args:
+        rng: The road generator.
+        cfg: World configuration.
+        turned: Heading change of the road so far (rad); a piece that would take it beyond 100
+            degrees bends the other way.
+
+    Returns:
+        ((length m, signed curvature 1/m), the road's heading change after the piece).
+    """
+    if rng.random() < cfg.p_curve:
+        radius = rng.uniform(*cfg.curve_radius_m)
+        angle = np.deg2rad(rng.uniform(15, 70))
+    else:
+        length = rng.uniform(30, 120)
+        if rng.random() >= cfg.p_straight_bend:
+            return (length, 0.0), turned
+        radius = rng.uniform(*cfg.bend_radius_m)
+        angle = length / radius
+    sign = rng.choice([-1.0, 1.0])
+    if abs(turned + sign * angle) > np.deg2rad(100):
+        sign = -sign
+    return (radius * angle, sign / radius), turned + sign * angle
 
 
 def _exit_distance(p: NDArrayF, d: NDArrayF, half: float) -> float:
@@ -287,7 +310,7 @@ def _plan(
         base = [0.0, np.pi / 2, np.pi, 3 * np.pi / 2] if layout == "cross" else [0.0, np.pi / 2, np.pi]
         angles = [rot + b + rng.uniform(-jit, jit) for b in base]
         radius = _junction_radius(angles, road_half)
-        junction = Junction(center, radius, bool(rng.random() < 0.4))
+        junction = Junction(center, radius, bool(rng.random() < cfg.p_stop_sign))
         return _Plan(layout, [junction], arms_from(0, center, angles, radius))
     # Two junctions joined by a link road.
     dist = rng.uniform(70, 100)
@@ -301,7 +324,7 @@ def _plan(
         if rng.random() < 0.5:
             others.pop(int(rng.integers(3)))
         radius = _junction_radius([link_angles[j], *others], road_half)
-        junctions.append(Junction(centers[j], radius, bool(rng.random() < 0.4)))
+        junctions.append(Junction(centers[j], radius, bool(rng.random() < cfg.p_stop_sign)))
         others_all.append(others)
     p0 = centers[0] + junctions[0].radius * u
     p1 = centers[1] - junctions[1].radius * u

@@ -1,13 +1,23 @@
-"""Junction rules: which connectors conflict, reservations (stop / yield) granted nearest-first,
-and roundabout entry by gap acceptance against the ring traffic."""
+"""Junction rules: which connectors conflict, traffic lights, reservations (stop / signal / yield)
+granted nearest-first, and roundabout entry by gap acceptance against the ring traffic."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from bevtraj.sim.parameters import B_COMF, RING_HEADWAY, VEHICLE_CLASSES
+from bevtraj.geometry import wrap_angle
+from bevtraj.sim.parameters import (
+    B_COMF,
+    RING_HEADWAY,
+    SIGNAL_ALL_RED_S,
+    SIGNAL_AMBER_S,
+    SIGNAL_GREEN_S,
+    SIGNAL_STOP_DECEL,
+    VEHICLE_CLASSES,
+)
 from bevtraj.sim.roads import RoadNetwork
 from bevtraj.typing import NDArrayF, NDArrayI
 
@@ -42,6 +52,88 @@ def junction_conflicts(net: RoadNetwork) -> dict[int, set[int]]:
     return out
 
 
+@dataclass(frozen=True)
+class Signal:
+    """A fixed-time traffic light: phase 0 green, amber, all red, then phase 1 green, amber, all red.
+
+    Attributes:
+        green: Green time of each phase (s).
+        offset: Time into the cycle at step 0 (s).
+    """
+
+    green: tuple[float, float]
+    offset: float
+
+    def state(self, phase: int, t_s: float) -> str:
+        """``"green"``, ``"amber"`` or ``"red"`` for the arms of ``phase`` at scene time ``t_s``."""
+        block = SIGNAL_AMBER_S + SIGNAL_ALL_RED_S
+        cycle = self.green[0] + self.green[1] + 2 * block
+        u = (t_s + self.offset) % cycle
+        if phase == 1:
+            u = (u - self.green[0] - block) % cycle
+        g = self.green[phase]
+        return "green" if u < g else "amber" if u < g + SIGNAL_AMBER_S else "red"
+
+
+@dataclass(frozen=True)
+class Signals:
+    """The traffic lights of a scene: per signalised junction its light, and for each of its
+    connectors the phase of the arm it comes from."""
+
+    lights: dict[int, Signal]
+    phase: dict[int, int]
+
+    def state(self, conn: int, junction: int, t_s: float) -> str:
+        """Light for connector ``conn`` of ``junction`` at ``t_s`` (``"green"`` where unsignalised)."""
+        light = self.lights.get(junction)
+        return "green" if light is None else light.state(self.phase[conn], t_s)
+
+
+NO_SIGNALS = Signals({}, {})
+
+
+def build_signals(net: RoadNetwork, rng: np.random.Generator, p_signal: float) -> Signals:
+    """Traffic lights at a share ``p_signal`` of the junctions that are neither roundabouts nor
+    stop-controlled.
+
+    An arm belongs to phase 0 when its direction away from the junction lies within 45 degrees of
+    the first arm's axis (either way along it), else to phase 1.
+
+    Args:
+        net: The road network.
+        rng: The scene's signal generator (its own stream).
+        p_signal: Share of the eligible junctions with lights.
+
+    Returns:
+        The lights and each signalised connector's phase.
+    """
+    lights: dict[int, Signal] = {}
+    for j, jn in enumerate(net.junctions):
+        if jn.is_roundabout or jn.stop_controlled:
+            continue
+        green = (float(rng.uniform(*SIGNAL_GREEN_S)), float(rng.uniform(*SIGNAL_GREEN_S)))
+        offset = float(rng.uniform(0, 1e3))
+        if rng.random() < p_signal:
+            lights[j] = Signal(green, offset)
+    phase: dict[int, int] = {}
+    axis: dict[int, float] = {}
+    for ln in net.lanes:
+        if ln.kind != "arm" or ln.junction not in lights:
+            continue
+        away = float(ln.heading[-1]) + np.pi  # the arm's direction away from the junction
+        a0 = axis.setdefault(ln.junction, away)
+        ph = int(abs(float(wrap_angle(np.asarray(2 * (away - a0))))) > np.pi / 2)
+        for c in ln.successors:
+            phase[c] = ph
+    return Signals(lights, phase)
+
+
+def can_stop(v: Vehicle, dist_in: float, decel: float = SIGNAL_STOP_DECEL) -> bool:
+    """Whether ``v`` can stop at the line ``dist_in`` ahead of its front braking at ``decel``
+    after a 0.4 s reaction (1 m slack)."""
+    return dist_in - 1.3 - 0.4 * v.v >= v.v**2 / (2 * decel)
+
+
 def grant_junctions(
     live: list[Vehicle],
     lead_gap: NDArrayF,
@@ -49,14 +141,19 @@ def grant_junctions(
     holders: dict[int, set[int]],
     conflicts: dict[int, set[int]],
     net: RoadNetwork,
+    signals: Signals = NO_SIGNALS,
+    t_s: float = 0.0,
 ) -> None:
     """Junction reservations, nearest-first, only for the first vehicle of each queue.
 
     A vehicle past its granted connector releases it; one close enough to stop at its next stop
     line is granted the connector when no conflicting connector is held, a stop sign has been
-    stopped at, and (at a roundabout entry) the ring traffic leaves a gap. ``lead_gap`` / ``leader``
-    are each live vehicle's gap to its leader and the leader's obstacle index; ``holders`` maps
-    every connector to the vehicles (ids) holding it.
+    stopped at, its light (``signals`` at scene time ``t_s``) is green (or amber and it cannot stop,
+    see ``can_stop``), and (at a roundabout entry) the ring traffic leaves a gap. A light that is
+    no longer green takes the grant back from a vehicle that has not reached the line and can stop
+    there, or that waits behind one without a grant. ``lead_gap`` / ``leader`` are each live
+    vehicle's gap to its leader and the leader's obstacle index; ``holders`` maps every connector
+    to the vehicles (ids) holding it.
     """
     n_live = len(live)
     order = np.argsort([next_junction_dist(v) for v in live])
@@ -68,10 +165,21 @@ def grant_junctions(
             if jinfo and v.s - v.size[0] / 2 > jinfo[0][3] + 0.5:
                 holders[v.granted].discard(id(v))
                 v.granted, v.stop_done = -1, False
-        if nxt is None or v.granted >= 0:
+        if nxt is None:
             continue
         conn, junc, s_in, _s_out = nxt
         dist_in = s_in - (v.s + v.size[0] / 2)
+        light = signals.state(conn, junc, t_s)
+        if v.granted == conn and light != "green" and dist_in > 0:
+            ahead = int(leader[i])
+            blocked = lead_gap[i] < dist_in - 0.5 and not (ahead < n_live and live[ahead].granted >= 0)
+            if blocked or can_stop(v, dist_in):
+                holders[conn].discard(id(v))
+                v.granted = -1
+        if v.granted >= 0:
+            continue
+        if light == "red" or (light == "amber" and can_stop(v, dist_in)):
+            continue
         if dist_in > max(v.v**2 / (2 * B_COMF), 0) + 12:
             continue
         if lead_gap[i] < dist_in - 0.5:

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from bevtraj.sim.traffic.junctions import NO_SIGNALS, Signals
 from bevtraj.typing import NDArrayB, NDArrayF
 
 
@@ -17,7 +18,8 @@ class Tracks:
     Attributes:
         types: (A,) AgentType; sizes: (A, 3); positions: (A, T, 2); headings: (A, T); valid: (A, T).
         ego: Row of the ego; parked: (A,) True for parked cars.
-        lane_of: (A, T) int lane id the vehicle's route is on (-1 where not a moving vehicle).
+        heavy: Heavy traffic.
+        signals: The traffic lights the vehicles obeyed.
     """
 
     types: npt.NDArray[np.int64]
@@ -28,6 +30,7 @@ class Tracks:
     ego: int
     parked: NDArrayB
     heavy: bool
+    signals: Signals = NO_SIGNALS
 
 
 @dataclass
@@ -69,7 +72,7 @@ class TrackRecorder:
     def parked_rows(self) -> list[int]:
         return [i for i, p in enumerate(self.parked) if p]
 
-    def tracks(self, ego: int, heavy: bool) -> Tracks:
+    def tracks(self, ego: int, heavy: bool, signals: Signals = NO_SIGNALS) -> Tracks:
         return Tracks(
             np.asarray(self.types, dtype=np.int64),
             np.asarray(self.sizes, dtype=np.float64).reshape(-1, 3),
@@ -79,4 +82,5 @@ class TrackRecorder:
             ego,
             np.asarray(self.parked, dtype=bool),
             heavy,
+            signals,
         )

@@ -8,7 +8,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bevtraj.sim.parameters import A_LAT, B_COMF, CHANGE_ROOM_M, EXIT_ROOM_M, MIN_CHANGE_ROOM_M, ROUTE_STEP
+from bevtraj.sim.parameters import (
+    A_LAT,
+    B_COMF,
+    CHANGE_ROOM_M,
+    EXIT_ROOM_M,
+    MIN_CHANGE_ROOM_M,
+    ROUTE_STEP,
+    STRAIGHT_WEIGHT,
+)
 from bevtraj.sim.roads import Lane, RoadNetwork
 from bevtraj.sim.scenery import Closure
 from bevtraj.typing import NDArrayF, NDArrayI
@@ -120,9 +128,10 @@ def build_route(
                 change = ln.index != phys_index
                 if change and room < CHANGE_ROOM_M:
                     if room >= MIN_CHANGE_ROOM_M:
-                        tight.append((ln, conn, 1.0))
+                        tight.append((ln, conn, STRAIGHT_WEIGHT if conn.turn == "straight" else 1.0))
                     continue
-                cands.append((ln, conn, 1.0 if change else 3.0))
+                weight = (1.0 if change else 3.0) * (STRAIGHT_WEIGHT if conn.turn == "straight" else 1.0)
+                cands.append((ln, conn, weight))
         cands = cands or tight
         if lane.kind == "arm" and not cands and (lane.successors or lane.junction >= 0):
             return None  # stuck before a junction

@@ -33,15 +33,17 @@ from bevtraj.sim.parameters import (
     ROUTE_TRIES,
     S0,
     SPAWN_LENGTH_M,
+    SPEED_CLASS_FACTORS,
     START_SPEED_FRACTION,
 )
 from bevtraj.sim.roads import Lane, RoadNetwork
 from bevtraj.sim.scenery import Closure, Scenery
-from bevtraj.sim.traffic.junctions import junction_conflicts
+from bevtraj.sim.traffic.junctions import build_signals, junction_conflicts
 from bevtraj.sim.traffic.pedestrians import Pedestrian, pedestrian_paths, step_pedestrians
 from bevtraj.sim.traffic.recorder import TrackRecorder, Tracks
 from bevtraj.sim.traffic.routes import RouteBank, build_route
 from bevtraj.sim.traffic.vehicles import (
+    Driver,
     ParkedCars,
     Vehicle,
     draw_vehicle,
@@ -75,11 +77,10 @@ class _Fleet:
         reach = (length + np.array([v.size[0] for v in alive])) / 2 + CLEARANCE_M
         return bool((np.hypot(q[:, 0], q[:, 1]) < reach).any())
 
-    def place(
-        self, kind: int, lane: Lane, s: float, size: tuple, v_des: float, a_max: float, ego: bool = False
-    ) -> Vehicle | None:
+    def place(self, kind: int, lane: Lane, s: float, driver: Driver, ego: bool = False) -> Vehicle | None:
         """A vehicle at ``s`` on ``lane`` with a route to the world edge, or None where it cannot
         start (a closure, the lane's end, no route; for the ego a route too short for the scene)."""
+        size, v_des = driver.size, driver.v_des
         cl = self.closures.get(lane.id)
         if cl is not None and s < cl.s1 + 5:
             return None
@@ -99,7 +100,7 @@ class _Fleet:
                 v_des = (route.length - EGO_ROUTE_EXTRA_M) / (T * DT * EGO_ROUTE_SLACK)
                 if v_des < EGO_MIN_SPEED:
                     return None
-        veh = Vehicle(-1, kind, size, v_des, a_max, route, 0.0, 0.0)
+        veh = Vehicle(-1, kind, size, v_des, driver.a_max, route, 0.0, 0.0, b_comf=driver.b_comf)
         veh.man_start = [np.nan] * len(route.maneuvers)
         veh.man_len = [0.0] * len(route.maneuvers)
         veh.v = min(v_des, float(route.v_adv[0])) * float(self.rng.uniform(*START_SPEED_FRACTION))
@@ -125,21 +126,22 @@ class _Fleet:
             v.pose = pose
             self.recorder.record(v.row, t, pose[:2], pose[2])
 
-    def place_ego(self, lane: Lane, s: float) -> int:
-        """Row of the ego placed at ``s`` on ``lane``, or -1 when the spot is taken."""
+    def place_ego(self, lane: Lane, s: float, speed_factor: float) -> int:
+        """Row of the ego placed at ``s`` on ``lane``, or -1 when the spot is taken; its desired
+        speed is ``EGO_SPEED`` scaled by the scene's ``speed_factor``."""
         rng = self.rng
         (l0, l1), (w0, w1), (h0, h1) = EGO_SIZE_M
         size = (float(rng.uniform(l0, l1)), float(rng.uniform(w0, w1)), float(rng.uniform(h0, h1)))
-        veh = self.place(
-            AgentType.VEHICLE, lane, s, size, float(rng.uniform(*EGO_SPEED)), A_MAX_VEHICLE, ego=True
-        )
+        v_des = float(rng.uniform(*EGO_SPEED)) * speed_factor
+        veh = self.place(AgentType.VEHICLE, lane, s, Driver(size, v_des, A_MAX_VEHICLE, B_COMF), ego=True)
         if veh is None:
             return -1
+        veh.ego = True
         self.add(veh, 0)
         return veh.row
 
 
-def _place_ego(fleet: _Fleet, arm_lanes: list[Lane], cfg: WorldConfig) -> int:
+def _place_ego(fleet: _Fleet, arm_lanes: list[Lane], cfg: WorldConfig, speed_factor: float) -> int:
     """The ego: a car well inside the map, heading for a junction when there is one; its row."""
     net, rng = fleet.net, fleet.rng
     ego_row = -1
@@ -153,7 +155,7 @@ def _place_ego(fleet: _Fleet, arm_lanes: list[Lane], cfg: WorldConfig) -> int:
         p = np.array([np.interp(s, lane.s, lane.xy[:, 0]), np.interp(s, lane.s, lane.xy[:, 1])])
         if max(abs(p[0]), abs(p[1])) > cfg.ego_half_m:
             continue
-        ego_row = fleet.place_ego(lane, s)
+        ego_row = fleet.place_ego(lane, s, speed_factor)
         if ego_row >= 0:
             return ego_row
     # Rare layouts (a road clipping the map) defeat the random draws: try every spot in the
@@ -166,14 +168,17 @@ def _place_ego(fleet: _Fleet, arm_lanes: list[Lane], cfg: WorldConfig) -> int:
     ]
     for k in rng.permutation(len(spots))[:EGO_FALLBACK_TRIES]:
         lane, s = spots[int(k)]
-        ego_row = fleet.place_ego(lane, s)
+        ego_row = fleet.place_ego(lane, s, speed_factor)
         if ego_row >= 0:
             return ego_row
     raise RuntimeError("sim: could not place the ego")
 
 
-def _place_traffic(fleet: _Fleet, arm_lanes: list[Lane], cfg: WorldConfig, n_veh: int, n_cyc: int) -> None:
-    """The other vehicles (``n_veh`` with the ego) and ``n_cyc`` cyclists, at random free spots."""
+def _place_traffic(
+    fleet: _Fleet, arm_lanes: list[Lane], cfg: WorldConfig, n_veh: int, n_cyc: int, speed_factor: float
+) -> None:
+    """The other vehicles (``n_veh`` with the ego) and ``n_cyc`` cyclists, at random free spots;
+    vehicles want their class's desired speed times the scene's ``speed_factor``."""
     net, rng = fleet.net, fleet.rng
     lim = cfg.map_size_m / 2 + cfg.margin_m / 2
     tries = 0
@@ -190,15 +195,22 @@ def _place_traffic(fleet: _Fleet, arm_lanes: list[Lane], cfg: WorldConfig, n_veh
             if max(abs(p[0]), abs(p[1])) > lim:
                 continue
             if kind == AgentType.CYCLIST:
-                size, v_des, a_max = CYCLIST_SIZE_M, float(rng.uniform(*CYCLIST_SPEED)), CYCLIST_A_MAX
+                driver = Driver(CYCLIST_SIZE_M, float(rng.uniform(*CYCLIST_SPEED)), CYCLIST_A_MAX, B_COMF)
             else:
-                size, v_des, a_max = draw_vehicle(rng)
-            if fleet.occupied(lane, s, size[0]):
+                driver = draw_vehicle(rng, speed_factor)
+            if fleet.occupied(lane, s, driver.size[0]):
                 continue
-            veh = fleet.place(kind, lane, s, size, v_des, a_max)
+            veh = fleet.place(kind, lane, s, driver)
             if veh is not None:
                 fleet.add(veh, 0)
                 placed += 1
+
+
+def draw_speed_factor(rng: np.random.Generator, cfg: WorldConfig) -> float:
+    """The desired speed factor of a scene's road speed class (``SPEED_CLASS_FACTORS``), drawn with
+    ``cfg.speed_class_shares`` from the scene's own child generator ``rng``."""
+    k = int(rng.choice(len(SPEED_CLASS_FACTORS), p=np.asarray(cfg.speed_class_shares)))
+    return SPEED_CLASS_FACTORS[k]
 
 
 def simulate(net: RoadNetwork, scenery: Scenery, cfg: WorldConfig, rng: np.random.Generator) -> Tracks:
@@ -229,8 +241,11 @@ def simulate(net: RoadNetwork, scenery: Scenery, cfg: WorldConfig, rng: np.rando
         recorder.hold(recorder.new_row(AgentType.VEHICLE, size, True), (x, y), yaw)
     arm_lanes = [ln for ln in net.lanes if ln.kind == "arm"]
     fleet = _Fleet(net, closures, rng, recorder)
-    ego_row = _place_ego(fleet, arm_lanes, cfg)
-    _place_traffic(fleet, arm_lanes, cfg, n_veh, n_cyc)
+    speed_rng, signal_rng, wander_rng = rng.spawn(3)
+    speed_factor = draw_speed_factor(speed_rng, cfg)
+    signals = build_signals(net, signal_rng, cfg.p_signal)
+    ego_row = _place_ego(fleet, arm_lanes, cfg, speed_factor)
+    _place_traffic(fleet, arm_lanes, cfg, n_veh, n_cyc, speed_factor)
     peds: list[Pedestrian] = []
     (l0, l1), (w0, w1), (h0, h1) = PED_SIZE_M
     for path, s_path, cross in pedestrian_paths(net, cfg, rng, n_ped):
@@ -250,15 +265,25 @@ def simulate(net: RoadNetwork, scenery: Scenery, cfg: WorldConfig, rng: np.rando
     vehicles = fleet.vehicles
     for t in range(T):
         if t > 0:
-            step_vehicles(vehicles, parked_obs, fleet.bank, holders, conflicts, net, cw_busy)
+            step_vehicles(
+                vehicles,
+                parked_obs,
+                fleet.bank,
+                holders,
+                conflicts,
+                net,
+                cw_busy,
+                signals,
+                t * DT,
+                wander_rng,
+            )
             fleet.record_all(t)
             for e in entries:
                 if rng.random() < spawn_p and not fleet.occupied(e, 0.0, SPAWN_LENGTH_M):
-                    size, v_des, a_max = draw_vehicle(rng)
-                    veh = fleet.place(AgentType.VEHICLE, e, 0.0, size, v_des, a_max)
+                    veh = fleet.place(AgentType.VEHICLE, e, 0.0, draw_vehicle(rng, speed_factor))
                     if veh is not None:
                         fleet.add(veh, t)
         step_pedestrians(peds, vehicles, t, cw_busy, recorder)
     if not recorder.valid[ego_row].all():
         raise RuntimeError("sim: the ego left the world before the scene ended")
-    return recorder.tracks(ego_row, heavy)
+    return recorder.tracks(ego_row, heavy, signals)

@@ -9,20 +9,23 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bevtraj.conventions import DT
+from bevtraj.geometry import wrap_angle
 from bevtraj.sim.parameters import (
-    A_MAX_TRUCK,
-    A_MAX_VEHICLE,
     A_MIN,
     B_COMF,
+    DRIVER_A_MAX,
+    DRIVER_B_COMF,
     HEADWAY,
     JERK,
     LOOK,
     ROUTE_STEP,
     S0,
+    SPEED_WANDER,
+    SPEED_WANDER_S,
     VEHICLE_CLASSES,
 )
 from bevtraj.sim.roads import RoadNetwork
-from bevtraj.sim.traffic.junctions import grant_junctions, next_junction, ring_mergers
+from bevtraj.sim.traffic.junctions import NO_SIGNALS, Signals, grant_junctions, next_junction, ring_mergers
 from bevtraj.sim.traffic.routes import Route, RouteBank, route_points
 from bevtraj.typing import NDArrayB, NDArrayF
 
@@ -45,6 +48,10 @@ class Vehicle:
     stop_done: bool = False
     alive: bool = True
     offset: int = -1  # rows of its route in the scene's RouteBank
+    b_comf: float = B_COMF  # the driver's IDM comfortable braking (m/s^2)
+    mood: float = 1.0  # the driver's wandering desired-speed factor (see SPEED_WANDER)
+    wander: float = 0.0  # its standard-normal state
+    ego: bool = False
 
 
 @dataclass
@@ -56,12 +63,33 @@ class ParkedCars:
     width: NDArrayF
 
 
-def draw_vehicle(rng: np.random.Generator) -> tuple[tuple[float, float, float], float, float]:
+@dataclass(frozen=True)
+class Driver:
+    """A drawn vehicle and its driver: size (length, width, height m), desired speed (m/s), IDM
+    maximum acceleration and comfortable braking (m/s^2)."""
+
+    size: tuple[float, float, float]
+    v_des: float
+    a_max: float
+    b_comf: float
+
+
+def draw_vehicle(rng: np.random.Generator, speed_factor: float) -> Driver:
+    """A vehicle of a random class with its driver.
+
+    Args:
+        rng: The traffic generator.
+        speed_factor: The scene's speed class factor on the class's desired speed range.
+
+    Returns:
+        The vehicle and driver.
+    """
     kinds = list(VEHICLE_CLASSES)
     k = kinds[int(rng.choice(len(kinds), p=[VEHICLE_CLASSES[n][0] for n in kinds]))]
     _p, ln, wd, ht, vd = VEHICLE_CLASSES[k]
     size = (float(rng.uniform(*ln)), float(rng.uniform(*wd)), float(rng.uniform(*ht)))
-    return size, float(rng.uniform(*vd)), A_MAX_TRUCK if k == "truck" else A_MAX_VEHICLE
+    v_des = float(rng.uniform(*vd)) * speed_factor
+    return Driver(size, v_des, float(rng.uniform(*DRIVER_A_MAX[k])), float(rng.uniform(*DRIVER_B_COMF)))
 
 
 def _smooth(u: NDArrayF) -> NDArrayF:
@@ -104,8 +132,7 @@ def vehicle_pose(v: Vehicle) -> NDArrayF:
     else:
         xy = r.xy[k] * (1 - f) + r.xy[k + 1] * f
         h = float(r.heading[k] * (1 - f) + r.heading[k + 1] * f)
-    # arctan2(sin, cos), not geometry.wrap_angle: they differ in the last bit (worlds must not change).
-    return np.array([xy[0], xy[1], float(np.arctan2(np.sin(h), np.cos(h)))])
+    return np.array([xy[0], xy[1], float(wrap_angle(np.asarray(h)))])
 
 
 def vehicle_poses(vehicles: list[Vehicle], bank: RouteBank) -> NDArrayF:
@@ -125,8 +152,7 @@ def vehicle_poses(vehicles: list[Vehicle], bank: RouteBank) -> NDArrayF:
         arr = bank.array
         p = arr[g] * (1 - f) + arr[g + 1] * f
         out[plain, :2] = p[:, :2]
-        # Not geometry.wrap_angle: it differs in the last bit (worlds must not change).
-        out[plain, 2] = np.arctan2(np.sin(p[:, 2]), np.cos(p[:, 2]))
+        out[plain, 2] = wrap_angle(p[:, 2])
     return out
 
 
@@ -138,10 +164,29 @@ def step_vehicles(
     conflicts: dict[int, set[int]],
     net: RoadNetwork,
     cw_busy: NDArrayB,
+    signals: Signals = NO_SIGNALS,
+    t_s: float = 0.0,
+    wander: np.random.Generator | None = None,
 ) -> None:
+    """One 10 Hz step of every live vehicle (see module docstring).
+
+    Args:
+        vehicles: Every vehicle of the scene (dead ones are skipped).
+        parked: Parked cars (obstacles).
+        bank: Every route's samples.
+        holders: Vehicles (ids) holding each junction connector.
+        conflicts: Conflicting connectors of each connector.
+        net: The road network.
+        cw_busy: (C,) crosswalks with a pedestrian on or about to step on.
+        signals: The scene's traffic lights.
+        t_s: Scene time of the step (s).
+        wander: Generator of the desired-speed wander (None: no wander).
+    """
     live = [v for v in vehicles if v.alive]
     if not live:
         return
+    if wander is not None:
+        _wander(live, wander)
     # Obstacles: every live vehicle (pose at t-1) and the parked cars.
     poses = np.array([v.pose for v in live])  # (A, 3)
     lens = np.array([v.size[0] for v in live])
@@ -195,7 +240,7 @@ def step_vehicles(
     jl = lead.argmin(axis=1)
     lead_gap = lead[np.arange(n_live), jl]
     lead_v = np.where(np.isfinite(lead_gap), obs_v[jl] * np.clip(cosd[np.arange(n_live), jl], 0, 1), 0.0)
-    grant_junctions(live, lead_gap, jl, holders, conflicts, net)
+    grant_junctions(live, lead_gap, jl, holders, conflicts, net, signals, t_s)
     _start_lane_changes(live, obs_xy, obs_len, obs_v, lens, thr)
     merging = ring_mergers(live)
     # Longitudinal control: IDM on the nearest of leader / stop line / crosswalk / lane-change end /
@@ -224,8 +269,8 @@ def step_vehicles(
                 vls.append(0.0)
         kk = min(range(len(gaps)), key=gaps.__getitem__)
         g, vl = max(float(gaps[kk]), 0.01), float(vls[kk])
-        v0 = max(min(v.v_des, v.route.advisory(v.s)), 0.5)
-        star = S0 + v.v * HEADWAY + v.v * (v.v - vl) / (2 * np.sqrt(v.a_max * B_COMF))
+        v0 = max(min(v.v_des * v.mood, v.route.advisory(v.s)), 0.5)
+        star = S0 + v.v * HEADWAY + v.v * (v.v - vl) / (2 * np.sqrt(v.a_max * v.b_comf))
         acc = v.a_max * (
             1 - (v.v / v0) ** 4 - (max(star, 0) / g) ** 2 if math.isfinite(g) else 1 - (v.v / v0) ** 4
         )
@@ -241,6 +286,19 @@ def step_vehicles(
             v.alive = False
             if v.granted >= 0:
                 holders[v.granted].discard(id(v))
+
+
+def _wander(live: list[Vehicle], rng: np.random.Generator) -> None:
+    """Advance every live vehicle's desired-speed wander by one step: a standard-normal
+    Ornstein-Uhlenbeck state with time constant ``SPEED_WANDER_S`` gives the factor
+    ``1 + SPEED_WANDER * state``, clipped (and capped at 1 for the ego)."""
+    keep = 1.0 - DT / SPEED_WANDER_S
+    kick = math.sqrt(1.0 - keep * keep)
+    noise = rng.standard_normal(len(live))
+    for v, n in zip(live, noise.tolist(), strict=True):
+        v.wander = keep * v.wander + kick * n
+        mood = 1.0 + SPEED_WANDER * min(max(v.wander, -2.5), 2.5)
+        v.mood = min(mood, 1.0) if v.ego else mood
 
 
 def _start_lane_changes(
