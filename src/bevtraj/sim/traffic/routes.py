@@ -101,9 +101,17 @@ class RouteBank:
 
 
 def build_route(
-    net: RoadNetwork, closures: dict[int, Closure], rng: np.random.Generator, start: Lane, s0: float
+    net: RoadNetwork,
+    closures: dict[int, Closure],
+    rng: np.random.Generator,
+    start: Lane,
+    s0: float,
+    b_comf: float = B_COMF,
 ) -> Route | None:
     """Random walk through the lane graph from ``start`` at lane position ``s0`` to the world edge.
+
+    The advisory speed ``v_adv`` keeps the curvature limit and slows down for it at the driver's
+    comfortable braking ``b_comf`` (m/s^2): brisk drivers brake later and harder for a turn.
 
     Returns None when the walk is stuck (every way on is closed or needs a lane change without the
     room for it, or the lane dead-ends inside the world): the caller then tries elsewhere, so a
@@ -187,7 +195,7 @@ def build_route(
     kappa = np.convolve(kappa, np.ones(5) / 5, mode="same")
     v_c2 = A_LAT / np.maximum(kappa, 1e-4)
     s_arr = np.arange(len(xy)) * ROUTE_STEP
-    v_adv = np.sqrt(np.minimum.accumulate((v_c2 + 2 * B_COMF * s_arr)[::-1])[::-1] - 2 * B_COMF * s_arr)
+    v_adv = np.sqrt(np.minimum.accumulate((v_c2 + 2 * b_comf * s_arr)[::-1])[::-1] - 2 * b_comf * s_arr)
     junctions, crossings = [], []
     exit_starts = [seg_start[k][0] for k, (ln_, _a, _b) in enumerate(segs) if ln_.turn == "exit"]
     ring_nodes = []

@@ -88,7 +88,7 @@ class _Fleet:
             return None
         route = None
         for _ in range(ROUTE_TRIES):
-            route = build_route(self.net, self.closures, self.rng, lane, s)
+            route = build_route(self.net, self.closures, self.rng, lane, s, driver.b_comf)
             if route is not None:
                 break
         if route is None or route.length < MIN_ROUTE_M:
