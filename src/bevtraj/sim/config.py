@@ -162,7 +162,7 @@ class WorldConfig:
     p_curve: float = 0.25
     bend_radius_m: tuple[float, float] = (600.0, 3000.0)
     p_straight_bend: float = 0.5
-    p_stop_sign: float = 0.15
+    p_stop_sign: float = 0.1
     p_signal: float = 0.5
     speed_class_shares: tuple[float, float, float] = (0.3, 0.4, 0.3)
     sidewalk_width_m: float = 2.5

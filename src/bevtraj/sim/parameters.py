@@ -48,7 +48,7 @@ ROUTE_TRIES = 4
 """Random walks tried from one placement before the spot is given up."""
 MIN_ROUTE_M = 10.0
 """Shortest route a placed vehicle may get."""
-STRAIGHT_WEIGHT = 1.7
+STRAIGHT_WEIGHT = 3.0
 """A junction connector that goes straight on is chosen this many times as often as a turn (most
 traffic on a through road stays on it)."""
 
