@@ -8,7 +8,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bevtraj.sim.parameters import A_LAT, B_COMF, CHANGE_ROOM_M, EXIT_ROOM_M, MIN_CHANGE_ROOM_M, ROUTE_STEP
+from bevtraj.sim.parameters import (
+    A_LAT,
+    B_COMF,
+    CHANGE_ROOM_M,
+    EXIT_ROOM_M,
+    MIN_CHANGE_ROOM_M,
+    ROUTE_STEP,
+    STRAIGHT_WEIGHT,
+)
 from bevtraj.sim.roads import Lane, RoadNetwork
 from bevtraj.sim.scenery import Closure
 from bevtraj.typing import NDArrayF, NDArrayI
@@ -93,9 +101,17 @@ class RouteBank:
 
 
 def build_route(
-    net: RoadNetwork, closures: dict[int, Closure], rng: np.random.Generator, start: Lane, s0: float
+    net: RoadNetwork,
+    closures: dict[int, Closure],
+    rng: np.random.Generator,
+    start: Lane,
+    s0: float,
+    b_comf: float = B_COMF,
 ) -> Route | None:
     """Random walk through the lane graph from ``start`` at lane position ``s0`` to the world edge.
+
+    The advisory speed ``v_adv`` keeps the curvature limit and slows down for it at the driver's
+    comfortable braking ``b_comf`` (m/s^2): brisk drivers brake later and harder for a turn.
 
     Returns None when the walk is stuck (every way on is closed or needs a lane change without the
     room for it, or the lane dead-ends inside the world): the caller then tries elsewhere, so a
@@ -120,9 +136,10 @@ def build_route(
                 change = ln.index != phys_index
                 if change and room < CHANGE_ROOM_M:
                     if room >= MIN_CHANGE_ROOM_M:
-                        tight.append((ln, conn, 1.0))
+                        tight.append((ln, conn, STRAIGHT_WEIGHT if conn.turn == "straight" else 1.0))
                     continue
-                cands.append((ln, conn, 1.0 if change else 3.0))
+                weight = (1.0 if change else 3.0) * (STRAIGHT_WEIGHT if conn.turn == "straight" else 1.0)
+                cands.append((ln, conn, weight))
         cands = cands or tight
         if lane.kind == "arm" and not cands and (lane.successors or lane.junction >= 0):
             return None  # stuck before a junction
@@ -178,7 +195,7 @@ def build_route(
     kappa = np.convolve(kappa, np.ones(5) / 5, mode="same")
     v_c2 = A_LAT / np.maximum(kappa, 1e-4)
     s_arr = np.arange(len(xy)) * ROUTE_STEP
-    v_adv = np.sqrt(np.minimum.accumulate((v_c2 + 2 * B_COMF * s_arr)[::-1])[::-1] - 2 * B_COMF * s_arr)
+    v_adv = np.sqrt(np.minimum.accumulate((v_c2 + 2 * b_comf * s_arr)[::-1])[::-1] - 2 * b_comf * s_arr)
     junctions, crossings = [], []
     exit_starts = [seg_start[k][0] for k, (ln_, _a, _b) in enumerate(segs) if ln_.turn == "exit"]
     ring_nodes = []
