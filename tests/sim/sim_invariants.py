@@ -41,9 +41,10 @@ def _moving(w: World) -> np.ndarray:
 
 
 def overlap_problems(w: World) -> list[str]:
-    """Vehicle / cyclist boxes (parked cars included) that intersect at some step."""
+    """Vehicle / cyclist / static object (OTHER: cones, barriers) boxes, parked ones included,
+    that intersect at some step."""
     tr = w.tracks
-    veh = np.flatnonzero(np.isin(tr.types, [AgentType.VEHICLE, AgentType.CYCLIST]))
+    veh = np.flatnonzero(np.isin(tr.types, [AgentType.VEHICLE, AgentType.CYCLIST, AgentType.OTHER]))
     out = []
     for t in range(tr.valid.shape[1]):
         rows = veh[tr.valid[veh, t]]

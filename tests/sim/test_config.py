@@ -23,6 +23,12 @@ from bevtraj.sim.config import SensorConfig, WorldConfig
         ({"roundabout_radius_m": (20.0, 14.0)}, "roundabout_radius_m must have min <= max"),
         ({"p_roundabout": -0.1}, "p_roundabout"),
         ({"map_size_m": -10.0}, "map_size_m"),
+        ({"parking_occupancy": (0.5, 1.2)}, "parking_occupancy must lie in [0.0, 1.0]"),
+        ({"parking_occupancy": (0.9, 0.5)}, "parking_occupancy must have min <= max"),
+        ({"num_roadworks": (0, 99)}, "num_roadworks must lie in [0, 50]"),
+        ({"num_roadworks": (0.5, 2)}, "num_roadworks must be a (min, max) pair of ints"),
+        ({"crowd_median": -1.0}, "crowd_median must be in [0, 100]"),
+        ({"p_crowded": 2.0}, "p_crowded"),
     ],
 )
 def test_invalid_world_config_is_refused(changes: dict, needle: str) -> None:

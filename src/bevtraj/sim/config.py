@@ -120,7 +120,14 @@ class WorldConfig:
         num_vehicles: (min, max) moving vehicles at the start (the ego included).
         num_pedestrians: (min, max) pedestrians.
         num_cyclists: (min, max) cyclists.
-        num_parked: (min, max) parked cars along the curb.
+        num_parked: (min, max) parked cars scattered along the curb (besides the rows).
+        parking_occupancy: (min, max) share of the parking-strip slots taken by rows of parked
+            vehicles; each scene draws its share uniformly.
+        num_roadworks: (min, max) kerbside road-works zones (a row of cones or barriers in the
+            parking strip, agents of type OTHER) besides a construction zone.
+        crowd_median: Median number of extra pedestrians (walkers, groups, standing) per scene;
+            each scene draws log-normally around it.
+        p_crowded: Share of scenes with a crowd ``CROWD_BUSY_FACTOR`` times larger (busy downtown).
         spawn_rate_hz: Per entry lane, rate of new vehicles entering at the world edge.
         p_rain, p_night, p_construction, p_heavy_traffic: Probabilities of the scene conditions.
         num_steps: Scene length in 10 Hz steps.
@@ -146,12 +153,16 @@ class WorldConfig:
     sidewalk_width_m: float = 2.5
     num_vehicles: tuple[int, int] = (10, 22)
     num_pedestrians: tuple[int, int] = (4, 12)
-    num_cyclists: tuple[int, int] = (0, 3)
+    num_cyclists: tuple[int, int] = (1, 5)
     num_parked: tuple[int, int] = (0, 8)
+    parking_occupancy: tuple[float, float] = (0.65, 1.0)
+    num_roadworks: tuple[int, int] = (0, 5)
+    crowd_median: float = 4.0
+    p_crowded: float = 0.25
     spawn_rate_hz: float = 0.12
     p_rain: float = 0.2
     p_night: float = 0.2
-    p_construction: float = 0.25
+    p_construction: float = 0.4
     p_heavy_traffic: float = 0.2
     num_steps: int = 200
     sensor_start: int = PAST_STEPS - 1
@@ -218,6 +229,16 @@ class WorldConfig:
             self.num_parked[1] <= capacity // 2,
             f"num_parked max {self.num_parked[1]} does not fit along the curbs (at most {capacity // 2})",
         )
+        _check_range("parking_occupancy", self.parking_occupancy, 0.0, 1.0)
+        _check(
+            len(self.num_roadworks) == 2 and all(isinstance(v, int) for v in self.num_roadworks),
+            f"num_roadworks must be a (min, max) pair of ints, got {self.num_roadworks}",
+        )
+        _check_range("num_roadworks", self.num_roadworks, 0, 50)
+        _check(
+            math.isfinite(self.crowd_median) and 0 <= self.crowd_median <= 100,
+            f"crowd_median must be in [0, 100], got {self.crowd_median}",
+        )
         walk = int(4 * (self.map_size_m + 2 * self.margin_m) / 1.0)
         _check(
             self.num_pedestrians[1] + self.num_cyclists[1] <= walk,
@@ -225,7 +246,7 @@ class WorldConfig:
             f"exceeds the sidewalk capacity {walk}",
         )
         _check(0 <= self.spawn_rate_hz <= 2, f"spawn_rate_hz must be in [0, 2], got {self.spawn_rate_hz}")
-        for name in ("p_rain", "p_night", "p_construction", "p_heavy_traffic"):
+        for name in ("p_rain", "p_night", "p_construction", "p_heavy_traffic", "p_crowded"):
             p = getattr(self, name)
             _check(0 <= p <= 1, f"{name} must be a probability in [0, 1], got {p}")
         need = self.sensor_start + FUTURE_STEPS + 1
@@ -339,7 +360,7 @@ PRESETS: tuple[str, ...] = ("default", "demo", "tiny")
 PARKING_WIDTH_M = 2.4
 """Asphalt strip between the outer lane and the curb (parked cars stand there)."""
 
-GENERATOR_VERSION = "sim-3"
+GENERATOR_VERSION = "sim-4"
 """Bumped whenever generation changes, so stale caches are never reused."""
 
 

@@ -111,3 +111,53 @@ PED_SIDEWALK_WALK_M = (20, 45)
 """Length range of a walk along the sidewalk without crossing."""
 PED_YIELD_DECEL = 3.0
 """A pedestrian steps onto a crosswalk only if every vehicle bound for it can stop at this (m/s^2)."""
+
+# Population: parked rows, kerbside road works, crowds, parked two-wheelers (issue 13).
+PARKING_SLOT_M = 6.0
+"""Spacing of the parking slots along a parking strip (m along the road centreline)."""
+PARKED_ROW_SLOTS = 7.0
+"""Mean length of a row of parked cars (slots): occupancy along a curb is a two-state Markov chain."""
+PARKED_GAP_M = 0.5
+"""Least bumper-to-bumper gap between two parked vehicles (inner curbs of curves shorten slots)."""
+PARKED_ROW_REACH_M = 20.0
+"""Rows of parked vehicles stand at most this far beyond the map (|x|, |y| <= map / 2 + this)."""
+PARKED_CLASSES = {  # (probability, AgentType code, length, width, height ranges (m))
+    "car": (0.77, 0, (3.9, 4.9), (1.72, 1.92), (1.4, 1.65)),
+    "van": (0.14, 0, (4.8, 5.5), (1.9, 2.05), (1.8, 2.3)),
+    "two-wheeler": (0.09, 2, (1.8, 2.2), (0.6, 0.85), (1.1, 1.4)),
+}
+"""What stands in a parking slot: cars, delivery vans, parked motorcycles and bicycles (CYCLIST)."""
+ROADWORK_LENGTH_M = (12.0, 60.0)
+"""Length range of a kerbside road-works zone in the parking strip."""
+CONE_SPACING_M = (1.0, 2.5)
+"""Spacing range of the cones of a kerbside zone."""
+P_BARRIER_ROW = 0.45
+"""Share of kerbside zones that are a row of barriers instead of cones."""
+CONE_SIZE_M = (0.36, 0.36, 0.7)
+"""Length, width, height of a traffic cone."""
+BARRIER_SIZE_M = ((1.2, 2.0), (0.35, 0.5), (0.9, 1.1))
+"""Length, width, height ranges of a road barrier."""
+BARRIER_GAP_M = (0.1, 0.6)
+"""Gap range between neighbouring barriers of a row."""
+CROWD_SIGMA = 0.6
+"""Log-normal sigma of a scene's crowd size around ``WorldConfig.crowd_median``."""
+CROWD_BUSY_FACTOR = 12.0
+"""A crowded scene (``WorldConfig.p_crowded``) has this many times the crowd: the heavy tail of
+nuScenes' busy downtown scenes (per-frame p90 three times the mean), which a log-normal alone
+cannot give."""
+P_CROWD_ON_EGO_PATH = 0.5
+"""Share of the crowd placed along the sidewalks of the ego's own drive (the busy street it is on);
+the rest anywhere along the arms."""
+CROWD_MAX = 250
+"""Largest crowd of one scene."""
+P_CROWD_STANDING = 0.3
+"""Share of crowd pedestrians that stand (waiting, chatting) all scene; the rest walk."""
+P_CROWD_GROUP = 0.4
+"""Share of crowd walkers that walk in a group of two or three."""
+CROWD_WALK_M = (30.0, 80.0)
+"""Sidewalk stretch a crowd walker walks (long enough to stay all scene)."""
+CROWD_NEAR_CROSSWALK = 0.35
+"""Share of standing pedestrians that wait near a crosswalk (the rest stand anywhere on a sidewalk)."""
+CROWD_JUNCTION_CLEAR_M = 6.0
+"""Crowd pedestrians keep this far (m along the arm) from an arm's junction end (its corners lie on
+the other roads' ground)."""

@@ -8,9 +8,22 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from bevtraj.conventions import BEVClass
+from bevtraj.conventions import AgentType, BEVClass
 from bevtraj.geometry import arc_length, box_corners, tangent_headings
 from bevtraj.sim.config import WorldConfig
+from bevtraj.sim.parameters import (
+    BARRIER_GAP_M,
+    BARRIER_SIZE_M,
+    CONE_SIZE_M,
+    CONE_SPACING_M,
+    P_BARRIER_ROW,
+    PARKED_CLASSES,
+    PARKED_GAP_M,
+    PARKED_ROW_REACH_M,
+    PARKED_ROW_SLOTS,
+    PARKING_SLOT_M,
+    ROADWORK_LENGTH_M,
+)
 from bevtraj.sim.raster import Material, WorldRaster
 from bevtraj.sim.roads import Junction, RoadNetwork
 from bevtraj.typing import NDArrayF
@@ -126,20 +139,103 @@ class Closure:
 
 
 @dataclass
+class StaticAgents:
+    """Static objects that are agents of the scene (never moving, valid all scene): rows of parked
+    vehicles and two-wheelers, cones and barriers.
+
+    Attributes:
+        xy: (N, 2) footprint centres.
+        yaw: (N,) headings of the length axes.
+        size: (N, 3) length, width, height.
+        kind: (N,) int64 ``AgentType`` codes.
+        material: (N,) ``Material`` codes (how sensors see them).
+    """
+
+    xy: NDArrayF
+    yaw: NDArrayF
+    size: NDArrayF
+    kind: npt.NDArray[np.int64]
+    material: npt.NDArray[np.uint8]
+
+    @staticmethod
+    def empty() -> StaticAgents:
+        return StaticAgents(
+            np.zeros((0, 2)), np.zeros(0), np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, np.uint8)
+        )
+
+    def __len__(self) -> int:
+        return len(self.yaw)
+
+
+@dataclass
 class Scenery:
     """Static objects of a scene.
 
     Attributes:
-        boxes: Buildings, walls, vegetation, cones, barriers (instances negative).
-        parked: (Q, 5) parked cars: x, y, yaw, length, width.
+        boxes: Buildings, walls, vegetation (instances negative).
+        parked: (Q, 5) parked cars scattered along the curbs: x, y, yaw, length, width.
         closures: Lanes closed by construction.
         construction: Whether the scene has a construction zone.
+        statics: Static agents: parked rows, two-wheelers, the cones and barriers of construction
+            and of kerbside road works (see ``StaticAgents``).
     """
 
     boxes: Boxes
     parked: NDArrayF
     closures: list[Closure]
     construction: bool
+    statics: StaticAgents = field(default_factory=StaticAgents.empty)
+
+
+class _Placed:
+    """Footprints of the objects placed in the parking strips and lanes, so that no two overlap."""
+
+    def __init__(self) -> None:
+        self.corners: list[NDArrayF] = []
+        self.center: list[NDArrayF] = []
+        self.radius: list[float] = []
+        self.rows: list[tuple[float, ...]] = []  # x, y, yaw, length, width, height, kind, material
+
+    def free(self, x: float, y: float, yaw: float, length: float, width: float, gap: float = 0.0) -> bool:
+        """Whether a box (grown by ``gap`` / 2 on every side) touches no placed footprint."""
+        if not self.center:
+            return True
+        hl, hw = length / 2 + gap / 2, width / 2 + gap / 2
+        c = box_corners(np.array([x, y]), yaw, hl, hw)
+        d = np.linalg.norm(np.asarray(self.center) - np.array([x, y]), axis=1)
+        near = np.flatnonzero(d < np.asarray(self.radius) + np.hypot(hl, hw))
+        return not any(_touch(c, self.corners[i]) for i in near)
+
+    def take(self, x: float, y: float, yaw: float, length: float, width: float) -> None:
+        """Mark a footprint as taken (not an agent: a scattered parked car)."""
+        self.corners.append(box_corners(np.array([x, y]), yaw, length / 2, width / 2))
+        self.center.append(np.array([x, y]))
+        self.radius.append(float(np.hypot(length, width) / 2))
+
+    def add(
+        self, x: float, y: float, yaw: float, size: tuple[float, float, float], kind: int, mat: int
+    ) -> None:
+        """A static agent of ``size`` (length, width, height), ``kind`` (AgentType), ``mat`` (Material)."""
+        self.take(x, y, yaw, size[0], size[1])
+        self.rows.append((x, y, yaw, *size, kind, mat))
+
+    def agents(self) -> StaticAgents:
+        if not self.rows:
+            return StaticAgents.empty()
+        a = np.asarray(self.rows, dtype=np.float64)
+        return StaticAgents(a[:, 0:2], a[:, 2], a[:, 3:6], a[:, 6].astype(np.int64), a[:, 7].astype(np.uint8))
+
+
+def _touch(a: NDArrayF, b: NDArrayF) -> bool:
+    """Separating-axis test of two footprints (4, 2): True where they intersect (touching counts)."""
+    for box in (a, b):
+        for k in (0, 1):
+            edge = box[k + 1] - box[k]
+            axis = np.array([-edge[1], edge[0]])
+            pa, pb = a @ axis, b @ axis
+            if pa.max() < pb.min() or pb.max() < pa.min():
+                return False
+    return True
 
 
 class _Occupancy:
@@ -175,9 +271,17 @@ class _Occupancy:
         return True
 
 
+_FRAMES: dict[bytes, tuple[NDArrayF, NDArrayF]] = {}
+
+
 def _frame(arm_xy: NDArrayF, sigma: float) -> tuple[NDArrayF, NDArrayF, float]:
-    s = arc_length(arm_xy)
-    h = np.unwrap(tangent_headings(arm_xy))
+    """Point, left normal and heading of the arm centreline at arc length ``sigma``."""
+    key = arm_xy.tobytes()
+    if key not in _FRAMES:
+        if len(_FRAMES) > 64:
+            _FRAMES.clear()
+        _FRAMES[key] = (arc_length(arm_xy), np.unwrap(tangent_headings(arm_xy)))
+    s, h = _FRAMES[key]
     p = np.array([np.interp(sigma, s, arm_xy[:, 0]), np.interp(sigma, s, arm_xy[:, 1])])
     yaw = float(np.interp(sigma, s, h))
     return p, np.array([-np.sin(yaw), np.cos(yaw)]), yaw
@@ -200,8 +304,10 @@ def build_scenery(
     """
     occ = _Occupancy(raster)
     out = _BoxList()
+    placed = _Placed()
+    pop = rng.spawn(1)[0]  # its own stream: the scenery's draws stay where they were
     inst = -1
-    rh, sw, w, n = net.road_half, cfg.sidewalk_width_m, net.lane_width, net.lanes_per_direction
+    rh, sw = net.road_half, cfg.sidewalk_width_m
     half_world = cfg.world_half_m
     for jn in net.junctions:
         if jn.is_roundabout:
@@ -209,72 +315,23 @@ def build_scenery(
     closures: list[Closure] = []
     cone_zone: list[tuple[int, bool, float, float]] = []  # arm, forward side, sigma range
     if construction:
-        lanes = [ln for ln in net.lanes if ln.kind == "arm" and ln.index == n - 1 and ln.length > 80]
-        # A closure starts right after a junction, so no vehicle is ever caught inside it.
-        starting = [
-            ln
-            for ln in lanes
-            if (net.arms[ln.arm].start_junction if ln.forward else net.arms[ln.arm].end_junction) >= 0
-        ]
-        pool = starting or lanes
-        if pool:
-            ln = pool[int(rng.integers(len(pool)))]
-            closes = n == 2 and bool(starting)
-            s0 = 12.0 if starting else float(rng.uniform(20, ln.length - 60))
-            s1 = s0 + float(rng.uniform(25, 40))
-            sig0, sig1 = sorted((float(np.interp(s0, ln.s, ln.sigma)), float(np.interp(s1, ln.s, ln.sigma))))
-            side = -1.0 if ln.forward else 1.0
-            cone_zone.append((ln.arm, ln.forward, sig0, sig1))
-            arm_xy = net.arms[ln.arm].xy
-            if closes:
-                closures.append(Closure(ln.id, s0, s1))
-                d_line = side * (w + 0.25)
-            else:
-                d_line = side * (n * w + 0.3)
-            for sg in np.arange(sig0, sig1, 2.5):
-                p, nrm, yaw = _frame(arm_xy, float(sg))
-                q = p + d_line * nrm
-                out.add(q[0], q[1], yaw, 0.18, 0.18, 0.0, 0.7, Material.CONE, inst, _color(Material.CONE))
-                inst -= 1
-            start = sig0 if ln.forward else sig1
-            for k in range(3):
-                p, nrm, yaw = _frame(arm_xy, start)
-                lat = (n * w - w / 2 + (k - 1) * 0.9) if closes else (n * w + 0.6 + k * 0.6)
-                q = p + side * lat * nrm
-                out.add(
-                    q[0],
-                    q[1],
-                    yaw + np.pi / 2,
-                    0.45,
-                    0.2,
-                    0.0,
-                    1.0,
-                    Material.BARRIER,
-                    inst,
-                    _color(Material.BARRIER),
-                )
-                inst -= 1
-    # Parked cars along the parking strips, away from junctions and construction.
+        closures, cone_zone = _construction(net, rng, placed)
+    # Parked cars scattered along the parking strips, away from junctions and construction.
     parked: list[tuple[float, float, float, float, float]] = []
     want = int(rng.integers(cfg.num_parked[0], cfg.num_parked[1] + 1))
-    slots = []
-    for a, arm in enumerate(net.arms):
-        length = arc_length(arm.xy)[-1]
-        for forward in (True, False):
-            for sg in np.arange(22.0, length - 22.0, 6.5):
-                if any(z[0] == a and z[1] == forward and z[2] - 8 < sg < z[3] + 8 for z in cone_zone):
-                    continue
-                p, nrm, yaw = _frame(arm.xy, float(sg))
-                q = p + (-1.0 if forward else 1.0) * (n * w + 1.2) * nrm
-                if max(abs(q[0]), abs(q[1])) < cfg.map_size_m / 2 + cfg.margin_m / 2:
-                    slots.append((q[0], q[1], yaw if forward else yaw + np.pi))
+    slots = _curb_slots(net, cfg, cone_zone)
+    taken = np.zeros(len(slots), dtype=bool)
     if slots and want:
         order = rng.permutation(len(slots))[:want]
         for i in np.sort(order):
-            x, y, yaw = slots[int(i)]
+            _a, _f, x, y, yaw = slots[int(i)]
             length, width = float(rng.uniform(4.0, 5.0)), float(rng.uniform(1.75, 1.95))
             # Not geometry.wrap_angle: it differs in the last bit (worlds must not change).
             parked.append((x, y, float(np.arctan2(np.sin(yaw), np.cos(yaw))), length, width))
+            placed.take(x, y, parked[-1][2], length, width)
+            taken[int(i)] = True
+    _roadworks(net, cfg, pop, placed)
+    _parked_rows(slots, taken, cfg, pop, placed)
     # Roadside: buildings, walls, trees and hedges.
     for arm in net.arms:
         length = float(arc_length(arm.xy)[-1])
@@ -373,8 +430,160 @@ def build_scenery(
                         inst -= 1
                 sg += span + float(rng.uniform(1, 8))
     return Scenery(
-        out.boxes(), np.asarray(parked, dtype=np.float64).reshape(-1, 5), closures, bool(cone_zone)
+        out.boxes(),
+        np.asarray(parked, dtype=np.float64).reshape(-1, 5),
+        closures,
+        bool(cone_zone),
+        placed.agents(),
     )
+
+
+def _construction(
+    net: RoadNetwork, rng: np.random.Generator, placed: _Placed
+) -> tuple[list[Closure], list[tuple[int, bool, float, float]]]:
+    """A construction zone: a line of cones along (closing, on two-lane roads) the outer lane of one
+    arm side and barriers at its start, as static agents of type OTHER.
+
+    Returns:
+        The lane closures and the zone as (arm, forward side, sigma from, sigma to).
+    """
+    w, n = net.lane_width, net.lanes_per_direction
+    closures: list[Closure] = []
+    cone_zone: list[tuple[int, bool, float, float]] = []
+    lanes = [ln for ln in net.lanes if ln.kind == "arm" and ln.index == n - 1 and ln.length > 80]
+    # A closure starts right after a junction, so no vehicle is ever caught inside it.
+    starting = [
+        ln
+        for ln in lanes
+        if (net.arms[ln.arm].start_junction if ln.forward else net.arms[ln.arm].end_junction) >= 0
+    ]
+    pool = starting or lanes
+    if not pool:
+        return closures, cone_zone
+    ln = pool[int(rng.integers(len(pool)))]
+    closes = n == 2 and bool(starting)
+    s0 = 12.0 if starting else float(rng.uniform(20, ln.length - 60))
+    s1 = s0 + float(rng.uniform(25, 40))
+    sig0, sig1 = sorted((float(np.interp(s0, ln.s, ln.sigma)), float(np.interp(s1, ln.s, ln.sigma))))
+    side = -1.0 if ln.forward else 1.0
+    cone_zone.append((ln.arm, ln.forward, sig0, sig1))
+    arm_xy = net.arms[ln.arm].xy
+    if closes:
+        closures.append(Closure(ln.id, s0, s1))
+        d_line = side * (w + 0.25)
+    else:
+        d_line = side * (n * w + 0.3)
+    cone = CONE_SIZE_M
+    for sg in np.arange(sig0, sig1, 2.5):
+        p, nrm, yaw = _frame(arm_xy, float(sg))
+        q = p + d_line * nrm
+        placed.add(q[0], q[1], yaw, cone, int(AgentType.OTHER), int(Material.CONE))
+    start = sig0 if ln.forward else sig1
+    # Barriers across the lane (closing) or the parking strip, side by side beyond the cone line.
+    for k in range(3 if closes else 2):
+        p, nrm, yaw = _frame(arm_xy, start)
+        lat = (w + 0.9 + 0.95 * k) if closes else (n * w + 0.95 + 0.95 * k)
+        q = p + side * lat * nrm
+        placed.add(q[0], q[1], yaw + np.pi / 2, (0.9, 0.4, 1.0), int(AgentType.OTHER), int(Material.BARRIER))
+    return closures, cone_zone
+
+
+def _curb_slots(
+    net: RoadNetwork, cfg: WorldConfig, cone_zone: list[tuple[int, bool, float, float]]
+) -> list[tuple[int, bool, float, float, float]]:
+    """Parking slots along every parking strip, away from junctions and the construction zone.
+
+    Returns:
+        (arm, forward side, x, y, yaw) per slot, in curb order (arm, side, along the arm).
+    """
+    w, n = net.lane_width, net.lanes_per_direction
+    slots = []
+    for a, arm in enumerate(net.arms):
+        length = arc_length(arm.xy)[-1]
+        for forward in (True, False):
+            for sg in np.arange(22.0, length - 22.0, PARKING_SLOT_M):
+                if any(z[0] == a and z[1] == forward and z[2] - 8 < sg < z[3] + 8 for z in cone_zone):
+                    continue
+                p, nrm, yaw = _frame(arm.xy, float(sg))
+                q = p + (-1.0 if forward else 1.0) * (n * w + 1.2) * nrm
+                if max(abs(q[0]), abs(q[1])) < cfg.map_size_m / 2 + cfg.margin_m / 2:
+                    slots.append((a, forward, q[0], q[1], yaw if forward else yaw + np.pi))
+    return slots
+
+
+def _parked_rows(
+    slots: list[tuple[int, bool, float, float, float]],
+    taken: npt.NDArray[np.bool_],
+    cfg: WorldConfig,
+    rng: np.random.Generator,
+    placed: _Placed,
+) -> None:
+    """Rows of parked vehicles in the free slots: along each curb, occupancy is a two-state Markov
+    chain with the scene's drawn share ``cfg.parking_occupancy`` and mean row ``PARKED_ROW_SLOTS``."""
+    share = float(rng.uniform(*cfg.parking_occupancy))
+    if share <= 0 or not slots:
+        return
+    p_end = 1.0 / PARKED_ROW_SLOTS
+    p_start = 1.0 if share >= 1 else min(share / ((1 - share) * PARKED_ROW_SLOTS), 1.0)
+    classes = list(PARKED_CLASSES.values())
+    probs = np.array([c[0] for c in classes])
+    occupied, curb = False, None
+    reach = cfg.map_size_m / 2 + PARKED_ROW_REACH_M
+    for i, (a, forward, x, y, yaw) in enumerate(slots):
+        if curb != (a, forward):
+            curb, occupied = (a, forward), bool(rng.random() < share)
+        else:
+            occupied = bool(rng.random() >= p_end) if occupied else bool(rng.random() < p_start)
+        if not occupied or taken[i] or max(abs(x), abs(y)) > reach:
+            continue
+        _p, kind, ln, wd, ht = classes[int(rng.choice(len(classes), p=probs / probs.sum()))]
+        size = (float(rng.uniform(*ln)), float(rng.uniform(*wd)), float(rng.uniform(*ht)))
+        h = float(np.arctan2(np.sin(yaw), np.cos(yaw)))
+        if placed.free(x, y, h, size[0], size[1], PARKED_GAP_M):
+            mat = Material.VEHICLE if kind == AgentType.VEHICLE else Material.CYCLIST
+            placed.add(x, y, h, size, int(kind), int(mat))
+
+
+def _roadworks(
+    net: RoadNetwork,
+    cfg: WorldConfig,
+    rng: np.random.Generator,
+    placed: _Placed,
+) -> None:
+    """Kerbside road works: rows of cones or barriers in the parking strip of random arm sides,
+    away from junctions (``cfg.num_roadworks`` zones, each object a static agent of type OTHER)."""
+    w, n = net.lane_width, net.lanes_per_direction
+    lim = cfg.map_size_m / 2 + cfg.margin_m / 2
+    for _ in range(int(rng.integers(cfg.num_roadworks[0], cfg.num_roadworks[1] + 1))):
+        a = int(rng.integers(len(net.arms)))
+        arm_xy = net.arms[a].xy
+        length = float(arc_length(arm_xy)[-1])
+        span = float(rng.uniform(*ROADWORK_LENGTH_M))
+        if length - 44.0 < span:
+            continue
+        forward = bool(rng.random() < 0.5)
+        side = -1.0 if forward else 1.0
+        sg = float(rng.uniform(22.0, length - 22.0 - span))
+        end = sg + span
+        barriers = bool(rng.random() < P_BARRIER_ROW)
+        lat = n * w + (1.2 if barriers else float(rng.uniform(0.45, 1.9)))
+        (bl0, bl1), (bw0, bw1), (bh0, bh1) = BARRIER_SIZE_M
+        blen, bwid, bht = (
+            float(rng.uniform(bl0, bl1)),
+            float(rng.uniform(bw0, bw1)),
+            float(rng.uniform(bh0, bh1)),
+        )
+        step = blen + float(rng.uniform(*BARRIER_GAP_M)) if barriers else float(rng.uniform(*CONE_SPACING_M))
+        while sg < end:
+            p, nrm, yaw = _frame(arm_xy, sg)
+            q = p + side * lat * nrm
+            if max(abs(q[0]), abs(q[1])) < lim:
+                size, mat = (
+                    ((blen, bwid, bht), Material.BARRIER) if barriers else (CONE_SIZE_M, Material.CONE)
+                )
+                if placed.free(q[0], q[1], yaw, size[0], size[1], 0.1):
+                    placed.add(q[0], q[1], yaw, size, int(AgentType.OTHER), int(mat))
+            sg += step
 
 
 def _island(out: _BoxList, occ: _Occupancy, jn: Junction, rng: np.random.Generator, inst: int) -> int:

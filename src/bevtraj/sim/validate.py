@@ -41,26 +41,63 @@ def _separated(a: NDArrayF, b: NDArrayF) -> npt.NDArray[np.bool_]:
     return sep
 
 
+PAIR_CHUNK = 4096
+"""Box pairs tested at once over all steps (bounds the memory of the overlap test)."""
+
+
 def _overlaps(tr: Tracks) -> list[str]:
-    rows = np.flatnonzero(np.isin(tr.types, [AgentType.VEHICLE, AgentType.CYCLIST]))
+    """Vehicles, cyclists and static objects (type OTHER) whose boxes intersect at some step.
+
+    Static agents (``tr.parked``: valid all scene, never moving) are tested against each other
+    once, at step 0; every pair with a moving agent at every step both are valid.
+    """
+    kinds = [AgentType.VEHICLE, AgentType.CYCLIST, AgentType.OTHER]
+    rows = np.flatnonzero(np.isin(tr.types, kinds))
     if len(rows) < 2:
         return []
-    pos, yaw, valid = tr.positions[rows], tr.headings[rows], tr.valid[rows]  # (R, T, ...)
     half_l = tr.sizes[rows, 0] / 2 - OVERLAP_SHRINK_M
     half_w = tr.sizes[rows, 1] / 2 - OVERLAP_SHRINK_M
     radius = np.hypot(half_l, half_w)
+    static = np.flatnonzero(tr.parked[rows])
+    out: list[str] = []
+    # Static pairs at step 0 (broad phase first: their number grows with the square of the count).
+    if len(static) > 1:
+        xy = tr.positions[rows[static], 0]
+        d = np.linalg.norm(xy[:, None] - xy[None], axis=-1)
+        i, j = np.nonzero(np.triu(d < radius[static][:, None] + radius[static][None], 1))
+        out += _pair_hits(tr, rows, half_l, half_w, static[i], static[j], np.zeros(len(i), np.intp))
+    # Pairs with a moving agent, at every step.
     i, j = np.triu_indices(len(rows), 1)
-    # Broad phase: centres closer than the two bounding circles, both valid.
-    near = np.linalg.norm(pos[i] - pos[j], axis=-1) < (radius[i] + radius[j])[:, None]  # (pairs, T)
-    near &= valid[i] & valid[j]
-    pair, t = np.nonzero(near)
-    if len(pair) == 0:
+    keep = ~tr.parked[rows[i]] | ~tr.parked[rows[j]]
+    i, j = i[keep], j[keep]
+    for k in range(0, len(i), PAIR_CHUNK):
+        a, b = i[k : k + PAIR_CHUNK], j[k : k + PAIR_CHUNK]
+        near = np.linalg.norm(tr.positions[rows[a]] - tr.positions[rows[b]], axis=-1)
+        near = (near < (radius[a] + radius[b])[:, None]) & tr.valid[rows[a]] & tr.valid[rows[b]]
+        pair, t = np.nonzero(near)
+        out += _pair_hits(tr, rows, half_l, half_w, a[pair], b[pair], t)
+        if len(out) >= 3:
+            break
+    return out[:3]
+
+
+def _pair_hits(
+    tr: Tracks,
+    rows: npt.NDArray[np.intp],
+    half_l: NDArrayF,
+    half_w: NDArrayF,
+    a: npt.NDArray[np.intp],
+    b: npt.NDArray[np.intp],
+    t: npt.NDArray[np.intp],
+) -> list[str]:
+    """Problems of the box pairs (``rows[a]``, ``rows[b]``) at steps ``t`` (each (P,)) that intersect."""
+    if len(a) == 0:
         return []
-    a, b = i[pair], j[pair]
-    ca = box_corners(pos[a, t], yaw[a, t], half_l[a], half_w[a])
-    cb = box_corners(pos[b, t], yaw[b, t], half_l[b], half_w[b])
+    ra, rb = rows[a], rows[b]
+    ca = box_corners(tr.positions[ra, t], tr.headings[ra, t], half_l[a], half_w[a])
+    cb = box_corners(tr.positions[rb, t], tr.headings[rb, t], half_l[b], half_w[b])
     hit = ~_separated(ca, cb)
-    return [f"agents {rows[a[k]]} and {rows[b[k]]} overlap at step {t[k]}" for k in np.flatnonzero(hit)[:3]]
+    return [f"agents {ra[k]} and {rb[k]} overlap at step {t[k]}" for k in np.flatnonzero(hit)[:3]]
 
 
 def _kinematics(tr: Tracks, moving: npt.NDArray[np.intp]) -> list[str]:

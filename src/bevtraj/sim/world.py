@@ -29,8 +29,9 @@ _AGENT_MATERIAL = {
     AgentType.VEHICLE: Material.VEHICLE,
     AgentType.PEDESTRIAN: Material.PEDESTRIAN,
     AgentType.CYCLIST: Material.CYCLIST,
-    AgentType.OTHER: Material.VEHICLE,
+    AgentType.OTHER: Material.BARRIER,
 }
+"""Material of an agent by type; static agents (cones, barriers) bring their own."""
 _PALETTE = np.array(
     [
         [200, 200, 205],
@@ -60,6 +61,7 @@ class World:
     tags: frozenset[str]
     conditions: Conditions
     agent_colors: np.ndarray
+    agent_materials: np.ndarray
 
     def ego_pose(self, t: int) -> SE2:
         e = self.tracks.ego
@@ -72,7 +74,7 @@ class World:
         rows = np.flatnonzero(tr.valid[:, t])
         if not include_ego:
             rows = rows[rows != tr.ego]
-        mats = np.array([_AGENT_MATERIAL[AgentType(int(k))] for k in tr.types[rows]], dtype=np.uint8)
+        mats = self.agent_materials[rows]
         agents = Boxes(
             tr.positions[rows, t].copy(),
             tr.headings[rows, t].copy(),
@@ -184,6 +186,17 @@ def build_world(seed: int, config: WorldConfig) -> World:
     colors[ped] = BASE_COLOR[Material.PEDESTRIAN] * crng.uniform(0.6, 1.3, (int(ped.sum()), 3))
     cyc = tracks.types == AgentType.CYCLIST
     colors[cyc] = BASE_COLOR[Material.CYCLIST]
+    mats = np.array([_AGENT_MATERIAL[AgentType(int(k))] for k in tracks.types], dtype=np.uint8)
+    # The scenery's static agents are the last rows (see ``simulate``): cones and barriers keep
+    # their own material and colour (orange cones, red barriers).
+    st = scenery.statics
+    first = len(tracks.types) - len(st)
+    if len(st):
+        if not np.array_equal(tracks.types[first:], st.kind):
+            raise RuntimeError("sim: the static agents are not the last rows of the tracks")
+        mats[first:] = st.material
+        other = np.flatnonzero(st.kind == AgentType.OTHER)
+        colors[first + other] = BASE_COLOR[st.material[other]]
     return World(
         seed,
         config,
@@ -194,4 +207,5 @@ def build_world(seed: int, config: WorldConfig) -> World:
         frozenset(tags),
         cond,
         np.clip(colors, 0, 255).astype(np.float32),
+        mats,
     )

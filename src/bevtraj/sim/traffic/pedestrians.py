@@ -10,10 +10,20 @@ from bevtraj.conventions import DT
 from bevtraj.geometry import arc_length, left_normals, resample_uniform
 from bevtraj.sim.config import WorldConfig
 from bevtraj.sim.parameters import (
+    CROWD_BUSY_FACTOR,
+    CROWD_JUNCTION_CLEAR_M,
+    CROWD_MAX,
+    CROWD_NEAR_CROSSWALK,
+    CROWD_SIGMA,
+    CROWD_WALK_M,
+    P_CROWD_GROUP,
+    P_CROWD_ON_EGO_PATH,
+    P_CROWD_STANDING,
     P_PED_CROSSES,
     PED_CROSSING_WALK_M,
     PED_PATH_STEP_M,
     PED_SIDEWALK_WALK_M,
+    PED_SPEED,
     PED_YIELD_DECEL,
 )
 from bevtraj.sim.roads import RoadNetwork
@@ -127,7 +137,7 @@ def step_pedestrians(
             if p.s >= p.s_path[-1]:
                 p.alive = False
                 continue
-        k = int(np.clip(np.searchsorted(p.s_path, p.s) - 1, 0, len(p.path) - 2))
+        k = min(max(int(np.searchsorted(p.s_path, p.s)) - 1, 0), len(p.path) - 2)
         f = (p.s - p.s_path[k]) / max(p.s_path[k + 1] - p.s_path[k], 1e-9)
         xy = p.path[k] * (1 - f) + p.path[k + 1] * f
         d = p.path[k + 1] - p.path[k]
@@ -150,3 +160,139 @@ def crosswalk_clear(ci: int, vehicles: list[Vehicle]) -> bool:
             if s_in - front < v.v**2 / (2 * PED_YIELD_DECEL) + 4 + 2 * v.v:
                 return False
     return True
+
+
+@dataclass
+class Crowd:
+    """A scene's extra pedestrians (see :func:`crowd`).
+
+    Attributes:
+        walks: Sidewalk walks (path (M, 2), its arc length (M,)), group members on parallel lines.
+        walk_speed: Speed of each walk (group members share one).
+        standing: (S, 3) x, y, heading of the standing pedestrians.
+    """
+
+    walks: list[tuple[NDArrayF, NDArrayF]]
+    walk_speed: list[float]
+    standing: NDArrayF
+
+
+def crowd(net: RoadNetwork, cfg: WorldConfig, rng: np.random.Generator, busy: NDArrayF) -> Crowd:
+    """The scene's crowd: a log-normal number of pedestrians around ``cfg.crowd_median`` (times
+    ``CROWD_BUSY_FACTOR`` in a crowded scene), walking along sidewalks alone or in groups of two or
+    three, or standing (chatting in clusters, waiting near crosswalks), a share of them along the
+    ego's drive. Nobody crosses, so the traffic is unchanged.
+
+    Args:
+        net: Road network.
+        cfg: World configuration.
+        rng: The crowd's own generator.
+        busy: (M, 2) points of the ego's drive (the street the crowd gathers on).
+
+    Returns:
+        The crowd.
+    """
+    count = 0
+    crowded = bool(rng.random() < cfg.p_crowded)
+    if cfg.crowd_median > 0:
+        scale = cfg.crowd_median * (CROWD_BUSY_FACTOR if crowded else 1.0)
+        count = min(round(float(scale * np.exp(CROWD_SIGMA * rng.standard_normal()))), CROWD_MAX)
+    walks: list[tuple[NDArrayF, NDArrayF]] = []
+    speeds: list[float] = []
+    standing: list[tuple[float, float, float]] = []
+    rh, sw = net.road_half, cfg.sidewalk_width_m
+    lim = cfg.map_size_m / 2 + 20.0
+    spread = max(sw / 2 - 0.4, 0.0)  # lateral room either side of the sidewalk's middle
+    points = [arm.xy for arm in net.arms]
+    owner = np.concatenate([np.full(len(p), a) for a, p in enumerate(points)])
+    index = np.concatenate([np.arange(len(p)) for p in points])
+    flat = np.concatenate(points)
+    placed = 0
+    for _ in range(count * 4):
+        if placed >= count:
+            break
+        if len(busy) and rng.random() < P_CROWD_ON_EGO_PATH:
+            q = busy[int(rng.integers(len(busy)))]
+            near = int(np.argmin(np.sum((flat - q) ** 2, axis=1)))
+            a, k0 = int(owner[near]), int(index[near])
+        else:
+            a = int(rng.integers(len(net.arms)))
+            k0 = int(rng.integers(len(points[a])))
+        arm = net.arms[a]
+        sig = arc_length(arm.xy)
+        nrm = left_normals(arm.xy)
+        # Off the junction corners (another road's ground): the sidewalk between them.
+        k_lo = int(np.searchsorted(sig, CROWD_JUNCTION_CLEAR_M)) if arm.start_junction >= 0 else 0
+        k_hi = len(sig) - 1
+        if arm.end_junction >= 0:
+            k_hi = int(np.searchsorted(sig, sig[-1] - CROWD_JUNCTION_CLEAR_M)) - 1
+        if k_hi - k_lo < 20:
+            continue
+        k0 = min(max(k0, k_lo), k_hi)
+        side = float(rng.choice([-1.0, 1.0]))
+        size = int(rng.integers(2, 4)) if rng.random() < P_CROWD_GROUP else 1
+        size = min(size, count - placed)
+        if rng.random() < P_CROWD_STANDING:
+            got = _stand(net, arm.xy, sig, nrm, side, size, spread, rng, lim, (k0, k_lo, k_hi))
+            standing += got
+            placed += len(got)
+            continue
+        k1 = int(np.clip(k0 + rng.choice([-1, 1]) * int(rng.uniform(*CROWD_WALK_M) / 0.5), k_lo, k_hi))
+        if abs(k1 - k0) < 20:
+            continue
+        speed = float(rng.uniform(*PED_SPEED))
+        lanes = np.linspace(-1, 1, size) * min(0.33 * (size - 1), spread) if size > 1 else [0.0]
+        mid = float(rng.uniform(-spread, spread)) * (1 - 0.5 * (size > 1))
+        for j, d in enumerate(lanes):
+            off = side * (rh + sw / 2 + float(np.clip(mid + d, -spread, spread)))
+            seg = (arm.xy + off * nrm)[k0 : k1 : (1 if k1 > k0 else -1)]
+            if np.abs(seg).max() > lim + 40:
+                break
+            path = resample_uniform(seg, PED_PATH_STEP_M)
+            # Group members walk side by side, a little staggered along the path.
+            path = path[min(j, len(path) - 2) :]
+            walks.append((path, arc_length(path)))
+            speeds.append(speed)
+            placed += 1
+    return Crowd(walks, speeds, np.asarray(standing, dtype=np.float64).reshape(-1, 3))
+
+
+def _stand(
+    net: RoadNetwork,
+    xy: NDArrayF,
+    sig: NDArrayF,
+    nrm: NDArrayF,
+    side: float,
+    size: int,
+    spread: float,
+    rng: np.random.Generator,
+    lim: float,
+    at: tuple[int, int, int],
+) -> list[tuple[float, float, float]]:
+    """A cluster of ``size`` standing pedestrians on one side of an arm: near one of its crosswalks
+    (waiting) or at its sample ``at[0]``, within samples ``at[1]`` .. ``at[2]``, facing the
+    cluster's middle; (x, y, heading) each."""
+    rh, sw = net.road_half, 2 * (spread + 0.4)
+    k, k_lo, k_hi = at
+    walks = [c for c in net.crosswalks if np.linalg.norm(xy - c.center, axis=1).min() < 1.0]
+    if walks and rng.random() < CROWD_NEAR_CROSSWALK:
+        c = walks[int(rng.integers(len(walks)))]
+        kc = int(np.argmin(np.linalg.norm(xy - c.center, axis=1)))
+        step = float(np.median(np.diff(sig))) if len(sig) > 1 else 1.0
+        along = (c.half_along + float(rng.uniform(0.5, 2.5))) * float(rng.choice([-1.0, 1.0]))
+        k = int(np.clip(kc + round(along / max(step, 1e-6)), k_lo, k_hi))
+    mid = xy[k] + side * (rh + sw / 2 + float(rng.uniform(-spread, spread)) * 0.5) * nrm[k]
+    if np.abs(mid).max() > lim:
+        return []
+    out = []
+    base = float(rng.uniform(-np.pi, np.pi))
+    for j in range(size):
+        ang = base + 2 * np.pi * j / size
+        r = 0.0 if size == 1 else 0.45
+        q = mid + r * np.array([np.cos(ang), np.sin(ang)])
+        # Keep them on the sidewalk: clamp the offset across the arm.
+        across = float((q - xy[k]) @ nrm[k]) * side
+        q = q + side * (np.clip(across, rh + 0.35, rh + sw - 0.35) - across) * nrm[k]
+        facing = float(np.arctan2(*(mid - q)[::-1])) if size > 1 else float(rng.uniform(-np.pi, np.pi))
+        out.append((float(q[0]), float(q[1]), facing))
+    return out

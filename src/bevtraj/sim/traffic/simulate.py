@@ -30,6 +30,7 @@ from bevtraj.sim.parameters import (
     PED_SIZE_M,
     PED_SPEED,
     PLACEMENT_TRIES_PER_AGENT,
+    ROUTE_STEP,
     ROUTE_TRIES,
     S0,
     SPAWN_LENGTH_M,
@@ -38,7 +39,7 @@ from bevtraj.sim.parameters import (
 from bevtraj.sim.roads import Lane, RoadNetwork
 from bevtraj.sim.scenery import Closure, Scenery
 from bevtraj.sim.traffic.junctions import junction_conflicts
-from bevtraj.sim.traffic.pedestrians import Pedestrian, pedestrian_paths, step_pedestrians
+from bevtraj.sim.traffic.pedestrians import Pedestrian, crowd, pedestrian_paths, step_pedestrians
 from bevtraj.sim.traffic.recorder import TrackRecorder, Tracks
 from bevtraj.sim.traffic.routes import RouteBank, build_route
 from bevtraj.sim.traffic.vehicles import (
@@ -201,6 +202,11 @@ def _place_traffic(fleet: _Fleet, arm_lanes: list[Lane], cfg: WorldConfig, n_veh
                 placed += 1
 
 
+def _ped_size(rng: np.random.Generator) -> tuple[float, float, float]:
+    (l0, l1), (w0, w1), (h0, h1) = PED_SIZE_M
+    return float(rng.uniform(l0, l1)), float(rng.uniform(w0, w1)), float(rng.uniform(h0, h1))
+
+
 def simulate(net: RoadNetwork, scenery: Scenery, cfg: WorldConfig, rng: np.random.Generator) -> Tracks:
     """Run the traffic of one scene.
 
@@ -214,6 +220,7 @@ def simulate(net: RoadNetwork, scenery: Scenery, cfg: WorldConfig, rng: np.rando
         Tracks of every agent (the ego is a moving car valid over the whole scene).
     """
     T = cfg.num_steps
+    crowd_rng = rng.spawn(1)[0]  # its own stream: the traffic's draws stay where they were
     closures = {c.lane: c for c in scenery.closures}
     conflicts = junction_conflicts(net)
     heavy = bool(rng.random() < cfg.p_heavy_traffic)
@@ -237,11 +244,22 @@ def simulate(net: RoadNetwork, scenery: Scenery, cfg: WorldConfig, rng: np.rando
         size = (float(rng.uniform(l0, l1)), float(rng.uniform(w0, w1)), float(rng.uniform(h0, h1)))
         row = recorder.new_row(AgentType.PEDESTRIAN, size)
         peds.append(Pedestrian(row, path, s_path, float(rng.uniform(*PED_SPEED)), 0.0, cross))
+    ego = fleet.vehicles[0]
+    drive = ego.route.xy[: int(ego.v_des * T * DT / ROUTE_STEP) + 1]
+    extra = crowd(net, cfg, crowd_rng, drive)
+    for (path, s_path), speed in zip(extra.walks, extra.walk_speed, strict=True):
+        row = recorder.new_row(AgentType.PEDESTRIAN, _ped_size(crowd_rng))
+        peds.append(Pedestrian(row, path, s_path, speed, 0.0, None))
+    for x, y, h in extra.standing:
+        recorder.hold(recorder.new_row(AgentType.PEDESTRIAN, _ped_size(crowd_rng)), (x, y), float(h))
     cw_busy = np.zeros(len(net.crosswalks), dtype=bool)
     holders: dict[int, set[int]] = {c: set() for c in conflicts}
     entries = net.entry_lanes()
     spawn_p = cfg.spawn_rate_hz * DT * (HEAVY_SPAWN_FACTOR if heavy else 1.0)
     prow = recorder.parked_rows()  # parked cars never move
+    # The scenery's static agents (parked rows, cones, barriers) stand clear of every lane by
+    # construction, so they are no obstacles to search (the validator's overlap test is the net).
+    st = scenery.statics
     parked_obs = ParkedCars(
         np.array([recorder.positions[i][0] for i in prow]).reshape(-1, 2),
         np.array([recorder.sizes[i][0] for i in prow]),
@@ -259,6 +277,10 @@ def simulate(net: RoadNetwork, scenery: Scenery, cfg: WorldConfig, rng: np.rando
                     if veh is not None:
                         fleet.add(veh, t)
         step_pedestrians(peds, vehicles, t, cw_busy, recorder)
+    # Static agents last, so the rows of everything else stay where they were.
+    for k in range(len(st)):
+        size = (float(st.size[k, 0]), float(st.size[k, 1]), float(st.size[k, 2]))
+        recorder.hold(recorder.new_row(int(st.kind[k]), size, True), st.xy[k], float(st.yaw[k]))
     if not recorder.valid[ego_row].all():
         raise RuntimeError("sim: the ego left the world before the scene ended")
     return recorder.tracks(ego_row, heavy)

@@ -35,7 +35,7 @@ def world_scene(world: World, name: str, sensors: bool = True) -> Scene:
     tr = world.tracks
     steps = world.config.sensor_steps()
     frames = {t: sensor_frame(world, t) for t in steps} if sensors else {}
-    ids = tuple("ego" if i == tr.ego else f"{'vpc'[min(int(k), 2)]}{i:03d}" for i, k in enumerate(tr.types))
+    ids = tuple("ego" if i == tr.ego else f"{'vpco'[min(int(k), 3)]}{i:03d}" for i, k in enumerate(tr.types))
     positions = np.where(tr.valid[..., None], tr.positions, 0.0)
     lanes = tuple(ln.xy.astype(np.float64) for ln in world.network.lanes)
     return Scene(
