@@ -141,7 +141,7 @@ BARRIER_GAP_M = (0.1, 0.6)
 """Gap range between neighbouring barriers of a row."""
 CROWD_SIGMA = 0.6
 """Log-normal sigma of a scene's crowd size around ``WorldConfig.crowd_median``."""
-CROWD_BUSY_FACTOR = 12.0
+CROWD_BUSY_FACTOR = 11.0
 """A crowded scene (``WorldConfig.p_crowded``) has this many times the crowd: the heavy tail of
 nuScenes' busy downtown scenes (per-frame p90 three times the mean), which a log-normal alone
 cannot give."""
