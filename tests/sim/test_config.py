@@ -30,6 +30,12 @@ from bevtraj.sim.config import SensorConfig, WorldConfig
         ({"p_signal": -1.0}, "p_signal"),
         ({"speed_class_shares": (0.5, 0.6, 0.2)}, "speed_class_shares must be 3 shares"),
         ({"speed_class_shares": (0.5, 0.5)}, "speed_class_shares"),
+        ({"parking_occupancy": (0.5, 1.2)}, "parking_occupancy must lie in [0.0, 1.0]"),
+        ({"parking_occupancy": (0.9, 0.5)}, "parking_occupancy must have min <= max"),
+        ({"num_roadworks": (0, 99)}, "num_roadworks must lie in [0, 50]"),
+        ({"num_roadworks": (0.5, 2)}, "num_roadworks must be a (min, max) pair of ints"),
+        ({"crowd_median": -1.0}, "crowd_median must be in [0, 100]"),
+        ({"p_crowded": 2.0}, "p_crowded"),
     ],
 )
 def test_invalid_world_config_is_refused(changes: dict, needle: str) -> None:
