@@ -1,6 +1,7 @@
 """How realistic is the embedded world? Its statistics beside nuScenes-mini's, as a Markdown table.
 
-Sim: ``--scenes`` scenes of the ``demo`` preset (what ``bevtraj demo`` trains on; train-split seeds
+Sim: ``--scenes`` scenes of the ``--preset`` world config (default ``demo``, what ``bevtraj demo``
+trains on; ``realistic`` for the nuScenes-like sensor rig, slow: use few scenes; train-split seeds
 0..N-1), generated into ``--out`` (kept) or a temporary folder. Real: the 10 nuScenes v1.0-mini
 scenes as ScenarioNet tracks (source ``scenarionet``) and the one real nuScenes sensor keyframe of
 the mmdet3d demo (its LIDAR_TOP sweep and six 1600 x 900 images, read with the ``nuscenes`` source's
@@ -13,7 +14,7 @@ of the world, with derivatives as backward differences on the columns' time stam
 steps (what a 10 Hz derivative of the same tracks gives). The gap is (sim - real) / real, or
 sim - real in percentage points (pp) for shares.
 
-    python benchmarks/world_realism.py --scenes 24 [--workers 2] [--out DIR] [--json FILE]
+    python benchmarks/world_realism.py --scenes 24 [--preset demo] [--workers 2] [--out DIR] [--json FILE]
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from bevtraj.data.safe_pickle import load_pickle
 from bevtraj.data.schema import CameraFrame, Scene, SensorFrame
 from bevtraj.data.sources.base import make_source
 from bevtraj.data.sources.nuscenes import load_scaled_image, read_lidar_bin
+from bevtraj.sim.config import PRESETS
 from bevtraj.sim.lidar import LIDAR_MOUNT
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -266,14 +268,14 @@ def load_real_keyframe(folder: Path) -> tuple[SensorFrame, tuple[float, float]]:
 
 
 def sim_statistics(
-    scenes: int, workers: int, out: Path
+    scenes: int, workers: int, out: Path, preset: str = "demo"
 ) -> tuple[dict[str, float], dict[str, float], dict[str, float | str], float]:
-    """(2 Hz track stats, 10 Hz track stats, sensor stats, generation seconds) of the demo world."""
+    """(2 Hz track stats, 10 Hz track stats, sensor stats, generation seconds) of the world."""
     src = make_source(
         "sim",
         root=out,
         num_scenes={"train": scenes, "val": 0, "test": 0},
-        config="demo",
+        config=preset,
         workers=workers,
         progress=False,
     )
@@ -328,11 +330,11 @@ def gap(sim: Any, real: Any, row: Row, pixels: tuple[float, float] | None = None
 
 
 def table(
-    sim: dict[str, Any], sim10: dict[str, Any], real: dict[str, Any]
+    sim: dict[str, Any], sim10: dict[str, Any], real: dict[str, Any], preset: str = "demo"
 ) -> tuple[str, list[dict[str, Any]]]:
     """The Markdown table and its rows as dicts (for ``--json``)."""
     lines = [
-        "| statistic | measured at | sim (demo preset) | real (nuScenes) | gap | sim @ 10 Hz |",
+        f"| statistic | measured at | sim ({preset} preset) | real (nuScenes) | gap | sim @ 10 Hz |",
         "|---|---|---|---|---|---|",
     ]
     records = []
@@ -357,7 +359,10 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--scenes", type=int, default=24, help="sim scenes to generate (demo preset)")
+    parser.add_argument("--scenes", type=int, default=24, help="sim scenes to generate")
+    parser.add_argument(
+        "--preset", default="demo", choices=PRESETS, help="world config of the sim scenes (default demo)"
+    )
     parser.add_argument("--workers", type=int, default=2, help="processes generating the world")
     parser.add_argument("--out", type=Path, default=None, help="keep the generated world here")
     parser.add_argument("--json", type=Path, default=None, help="also write the rows to this JSON file")
@@ -365,10 +370,14 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
     if args.out is not None:
-        sim_tracks, sim10, sim_sensors, gen_s = sim_statistics(args.scenes, args.workers, args.out)
+        sim_tracks, sim10, sim_sensors, gen_s = sim_statistics(
+            args.scenes, args.workers, args.out, args.preset
+        )
     else:
         with tempfile.TemporaryDirectory() as tmp:
-            sim_tracks, sim10, sim_sensors, gen_s = sim_statistics(args.scenes, args.workers, Path(tmp))
+            sim_tracks, sim10, sim_sensors, gen_s = sim_statistics(
+                args.scenes, args.workers, Path(tmp), args.preset
+            )
     sim: dict[str, Any] = {**sim_tracks, **sim_sensors}
     real: dict[str, Any] = {}
     n_real = 0
@@ -377,15 +386,16 @@ def main(argv: list[str] | None = None) -> None:
         real = {**real_tracks, **real_sensors}
     else:
         print(f"real data not found under {args.real}: the real column is empty", file=sys.stderr)
-    text, records = table(sim, sim10, real)
+    text, records = table(sim, sim10, real, args.preset)
     print(
-        f"sim: {args.scenes} demo-preset scenes (generated in {gen_s:.0f} s, {args.workers} workers) | "
+        f"sim: {args.scenes} {args.preset}-preset scenes "
+        f"(generated in {gen_s:.0f} s, {args.workers} workers) | "
         f"real: {n_real} nuScenes-mini scenes + 1 sensor keyframe | {time.perf_counter() - t0:.0f} s in all\n"
     )
     print(text)
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        payload = {"scenes": args.scenes, "real_scenes": n_real, "rows": records}
+        payload = {"scenes": args.scenes, "preset": args.preset, "real_scenes": n_real, "rows": records}
         args.json.write_text(json.dumps(payload, indent=2, default=float) + "\n")
 
 

@@ -128,7 +128,28 @@ def edge_problems(w: World) -> list[str]:
     return out
 
 
-ALL_CHECKS = (overlap_problems, off_road_problems, kinematic_problems, ego_problems, edge_problems)
+def label_problems(w: World) -> list[str]:
+    """Annotations must be a subset of the true tracks, the ego annotated throughout, and labels at
+    10 Hz equal to the true poses where annotated."""
+    tr, lab = w.tracks, w.labels
+    out = []
+    if (lab.valid & ~tr.valid).any():
+        out.append(f"seed {w.seed}: an agent is annotated where it does not exist")
+    if not lab.valid[tr.ego].all():
+        out.append(f"seed {w.seed}: the ego is not annotated at every step")
+    if not w.config.keyframe_labels and not np.array_equal(lab.positions[lab.valid], tr.positions[lab.valid]):
+        out.append(f"seed {w.seed}: 10 Hz labels differ from the true poses")
+    return out
+
+
+ALL_CHECKS = (
+    overlap_problems,
+    off_road_problems,
+    kinematic_problems,
+    ego_problems,
+    edge_problems,
+    label_problems,
+)
 
 
 def all_problems(w: World) -> list[str]:

@@ -69,6 +69,10 @@ def test_vehicles_enter_and_leave_only_at_the_world_edge(worlds) -> None:
         assert not (p := inv.edge_problems(w)), p[:3]
 
 
+def test_labels_are_annotations_of_the_true_tracks(worlds) -> None:
+    assert [p for w in worlds for p in inv.label_problems(w)] == []
+
+
 def test_regression_seeds_keep_their_layout_and_are_deterministic() -> None:
     cfg = WorldConfig.preset("demo")
     # The lone-road seeds must still be lone roads (fixed, not swapped for another layout).

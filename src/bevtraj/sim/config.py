@@ -12,7 +12,7 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
-from bevtraj.conventions import BEV_RANGE_M, BEV_SIZE, DT, FUTURE_STEPS, PAST_STEPS
+from bevtraj.conventions import BEV_RANGE_M, BEV_SIZE, DT, FUTURE_STEPS, KEYFRAME_STRIDE, PAST_STEPS
 from bevtraj.geometry import BEVGrid
 from bevtraj.sim.parameters import EGO_MIN_SPEED, EGO_ROUTE_EXTRA_M, EGO_ROUTE_SLACK, MIN_VEHICLE_SPACING_M
 
@@ -132,6 +132,13 @@ class WorldConfig:
         max_targets_per_step: Prediction targets per sensor step (besides the ego).
         include_ego_target: Whether the ego is also a prediction target.
         min_target_displacement_m: A target must move at least this far over its past + future.
+        visibility_labels: Annotate an agent only at the steps where the ego's LiDAR would hit its
+            box (within range, not hidden behind buildings, walls or other agents), kept through
+            brief occlusions, as nuScenes labels only what its sensors saw (see
+            :mod:`bevtraj.sim.visibility`); off: every agent is annotated wherever it exists.
+        keyframe_labels: nuScenes-style 2 Hz labels: ground truth only at every 5th step (aligned
+            to the sensor frames), linearly interpolated in between, as ScenarioNet converts
+            nuScenes (for sim-to-real studies); ``Scene.keyframe`` marks the annotated steps.
     """
 
     map_size_m: float = 200.0
@@ -162,6 +169,8 @@ class WorldConfig:
     max_targets_per_step: int = 4
     include_ego_target: bool = True
     min_target_displacement_m: float = 3.0
+    visibility_labels: bool = True
+    keyframe_labels: bool = False
 
     def __post_init__(self) -> None:
         _check(
@@ -250,6 +259,15 @@ class WorldConfig:
             f"max_targets_per_step must be in 0..64, got {self.max_targets_per_step}",
         )
         _check(self.min_target_displacement_m >= 0, "min_target_displacement_m must be >= 0")
+        for name in ("visibility_labels", "keyframe_labels"):
+            _check(
+                isinstance(getattr(self, name), bool), f"{name} must be a bool, got {getattr(self, name)!r}"
+            )
+        _check(
+            not self.keyframe_labels or self.sensor_stride % KEYFRAME_STRIDE == 0,
+            f"keyframe_labels needs sensor_stride a multiple of {KEYFRAME_STRIDE} (sensor frames on "
+            f"keyframes), got {self.sensor_stride}",
+        )
 
     @property
     def max_road_half_width_m(self) -> float:
@@ -309,13 +327,31 @@ class WorldConfig:
 
     @staticmethod
     def preset(name: str) -> WorldConfig:
-        """Named configs: ``default``, ``demo`` (cheap sensors for the CPU demo), ``tiny`` (tests)."""
+        """Named configs (see ``PRESETS``).
+
+        ``default``; ``demo``: cheap sensors for the CPU demo (1 degree LiDAR azimuth, 2 sweeps,
+        112 x 64 cameras, a sensor frame every 2 s); ``realistic``: a nuScenes-like rig (32 beams,
+        0.33 degree azimuth as nuScenes' HDL-32E at 20 Hz, 5 sweeps (0.5 s, as nuScenes' usual 10
+        sweeps at 20 Hz), 100 m range, 1600 x 900 cameras; about 30 s per sensor frame on one
+        CPU core, minutes per scene);
+        ``tiny``: small scenes for the tests.
+        """
         if name == "default":
             return WorldConfig()
         if name == "demo":
             return WorldConfig(
                 sensor_stride=20,
                 sensors=SensorConfig(lidar_azimuth_res_deg=1.0, lidar_sweeps=2),
+            )
+        if name == "realistic":
+            return WorldConfig(
+                sensors=SensorConfig(
+                    lidar_azimuth_res_deg=REALISTIC_AZIMUTH_RES_DEG,
+                    lidar_sweeps=5,
+                    lidar_max_range_m=100.0,
+                    image_height=900,
+                    image_width=1600,
+                ),
             )
         if name == "tiny":
             return WorldConfig(
@@ -333,13 +369,18 @@ class WorldConfig:
         return replace(self, **changes)
 
 
-PRESETS: tuple[str, ...] = ("default", "demo", "tiny")
+PRESETS: tuple[str, ...] = ("default", "demo", "realistic", "tiny")
 """Names :meth:`WorldConfig.preset` knows."""
+
+REALISTIC_AZIMUTH_RES_DEG = 0.33
+"""Horizontal step of the ``realistic`` LiDAR: nuScenes' HDL-32E fires each laser about 21,700
+times a second and spins at 20 Hz, about 1,085 columns (0.33 deg) and 34,700 rays per sweep, the
+point count of a real nuScenes sweep (0.2 deg would give 1.8 times as many points)."""
 
 PARKING_WIDTH_M = 2.4
 """Asphalt strip between the outer lane and the curb (parked cars stand there)."""
 
-GENERATOR_VERSION = "sim-3"
+GENERATOR_VERSION = "sim-4"
 """Bumped whenever generation changes, so stale caches are never reused."""
 
 

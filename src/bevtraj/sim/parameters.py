@@ -1,5 +1,5 @@
 """Tunables of the embedded world's traffic, in one place: driver model, routes, junctions,
-roundabouts, lane changes, agent sizes and speeds, placement and spawning, pedestrians.
+roundabouts, lane changes, agent sizes and speeds, placement and spawning, labels, pedestrians.
 
 These are constants of the generator (``config.GENERATOR_VERSION`` is bumped when one changes);
 the per-scene user settings (counts, rates, probabilities) are fields of ``config.WorldConfig``.
@@ -95,6 +95,20 @@ EGO_JUNCTION_DISTANCE_M = (30, 90)
 """Distance range before the junction where an ego heading for one starts."""
 MIN_VEHICLE_SPACING_M = 12.0
 """Bumper-to-bumper space a spawned vehicle needs (longest vehicle + stand-still gap)."""
+
+# Labels (which agents are annotated: visibility from the ego's LiDAR, see ``visibility``).
+VIS_AZIMUTH_BIN_DEG = 0.25
+"""Azimuth bin of the polar occlusion buffer (degrees): a box narrower than this may fall between bins."""
+VIS_MAX_OCCLUDER_BOTTOM_M = 0.5
+"""Boxes whose bottom is higher than this (tree canopies) occlude nothing."""
+VIS_MIN_RETURNS = 8
+"""An agent is visible at a step with at least this many LiDAR returns (beam x azimuth bin) on its
+box: the ideal caster has no dropout, weak returns or beam divergence, and annotators need a few
+points to place a box. With ``VIS_GAP_STEPS`` tuned on 12 demo scenes (world ``sim-4``) to
+nuScenes-mini's full 2 s pasts, full 6 s futures, track completeness and whole-log tracks (within
+3 pp each); retune when the world's agents change."""
+VIS_GAP_STEPS = 6
+"""Annotators keep a track through an occlusion of at most this many 10 Hz steps."""
 
 # Pedestrians.
 PED_SIZE_M = ((0.5, 0.7), (0.5, 0.7), (1.55, 1.9))

@@ -1,6 +1,9 @@
 """One scene of the embedded world from a seed: roads, scenery, traffic, sensors, labels.
 
-The ``Scene`` record of a world is built by the data source (:mod:`bevtraj.data.sources.sim.scene`).
+Sensors see the true world (``World.tracks``: every agent wherever it exists); the annotations
+(``World.labels``: which agent is labelled at which step, and where) follow what the ego's LiDAR
+saw (:mod:`bevtraj.sim.visibility`). The ``Scene`` record of a world is built by the data source
+(:mod:`bevtraj.data.sources.sim.scene`).
 
 Each stage draws from its own child of ``SeedSequence(seed)``, so the same seed gives the same
 bytes, and turning sensors off does not change the traffic. Traffic that breaks an invariant is
@@ -24,6 +27,7 @@ from bevtraj.sim.roads import RoadNetwork, build_network
 from bevtraj.sim.scenery import Boxes, Scenery, build_scenery
 from bevtraj.sim.traffic import Tracks, simulate
 from bevtraj.sim.validate import traffic_problems
+from bevtraj.sim.visibility import Labels, annotate
 
 _AGENT_MATERIAL = {
     AgentType.VEHICLE: Material.VEHICLE,
@@ -49,7 +53,11 @@ _PALETTE = np.array(
 
 @dataclass
 class World:
-    """Everything generated for one seed before sensors are rendered."""
+    """Everything generated for one seed before sensors are rendered.
+
+    ``tracks`` are the true states (what the sensors render, kept for debugging); ``labels`` are
+    the annotations the ``Scene`` carries (a subset of the existing steps, see ``visibility``).
+    """
 
     seed: int
     config: WorldConfig
@@ -60,6 +68,7 @@ class World:
     tags: frozenset[str]
     conditions: Conditions
     agent_colors: np.ndarray
+    labels: Labels
 
     def ego_pose(self, t: int) -> SE2:
         e = self.tracks.ego
@@ -194,4 +203,5 @@ def build_world(seed: int, config: WorldConfig) -> World:
         frozenset(tags),
         cond,
         np.clip(colors, 0, 255).astype(np.float32),
+        annotate(tracks, scenery.boxes, config),
     )

@@ -32,8 +32,13 @@ def source(tmp_path_factory, tiny_config):
 def test_cache_round_trip_matches_generation(source, tiny_config) -> None:
     scene = source.load_scene("sim-train-00001")
     world = build_world(1, tiny_config)  # train scene i has seed i
-    np.testing.assert_array_equal(scene.valid, world.tracks.valid)
-    np.testing.assert_allclose(scene.positions[scene.valid], world.tracks.positions[world.tracks.valid])
+    # The scene carries the annotations (visible steps only), a subset of the true tracks.
+    np.testing.assert_array_equal(scene.valid, world.labels.valid)
+    assert not (scene.valid & ~world.tracks.valid).any()
+    assert scene.valid[scene.ego_index].all()
+    np.testing.assert_allclose(scene.positions[scene.valid], world.tracks.positions[scene.valid])
+    np.testing.assert_array_equal(scene.positions[~scene.valid], 0.0)
+    np.testing.assert_array_equal(scene.keyframe, world.labels.keyframe)
     t = tiny_config.sensor_steps()[0]
     frame = scene.sensors[t]
     fresh = sensor_frame(world, t)

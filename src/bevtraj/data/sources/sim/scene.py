@@ -31,12 +31,18 @@ def sensor_frame(world: World, t: int) -> SensorFrame:
 
 
 def world_scene(world: World, name: str, sensors: bool = True) -> Scene:
-    """The ``Scene`` record of ``world``; sensors and BEV labels at ``config.sensor_steps()``."""
-    tr = world.tracks
+    """The ``Scene`` record of ``world``; sensors and BEV labels at ``config.sensor_steps()``.
+
+    The tracks are the world's annotations (``world.labels``: visible agents only, 2 Hz keyframes
+    interpolated in that mode), zero where not annotated; the sensors render every agent that
+    exists. The BEV labels are the map (drivable area, crosswalks, walkways, lane dividers) from the
+    true world, so they do not depend on what was annotated.
+    """
+    tr, lab = world.tracks, world.labels
     steps = world.config.sensor_steps()
     frames = {t: sensor_frame(world, t) for t in steps} if sensors else {}
     ids = tuple("ego" if i == tr.ego else f"{'vpc'[min(int(k), 2)]}{i:03d}" for i, k in enumerate(tr.types))
-    positions = np.where(tr.valid[..., None], tr.positions, 0.0)
+    positions = np.where(lab.valid[..., None], lab.positions, 0.0)
     lanes = tuple(ln.xy.astype(np.float64) for ln in world.network.lanes)
     return Scene(
         name=name,
@@ -46,10 +52,10 @@ def world_scene(world: World, name: str, sensors: bool = True) -> Scene:
         agent_types=tr.types.astype(np.int64),
         sizes=tr.sizes.astype(np.float64),
         positions=positions,
-        headings=np.where(tr.valid, tr.headings, 0.0),
-        valid=tr.valid.copy(),
+        headings=np.where(lab.valid, lab.headings, 0.0),
+        valid=lab.valid.copy(),
         ego_index=int(tr.ego),
-        keyframe=np.ones(world.config.num_steps, dtype=bool),
+        keyframe=lab.keyframe.copy(),
         sensors=frames,
         bev_labels={t: world.bev_label(t) for t in steps},
         lanes=lanes,

@@ -154,13 +154,20 @@ class SimSource(Source):
         return self.cache.read(split, index)
 
     def windows(self, scene: Scene, split: str) -> list[Window]:
-        """Moving vehicles and cyclists near the ego with a full past and future, plus the ego."""
+        """Moving vehicles and cyclists near the ego, annotated at "now" and over the whole 6 s
+        future (any annotated past, as the real-data sources ask), plus the ego."""
         self.check_split(split)
         return select_windows(scene, self.config)
 
 
 def select_windows(scene: Scene, cfg: WorldConfig) -> list[Window]:
     """The sim target selection at every sensor step (see :meth:`SimSource.windows`).
+
+    A target is a vehicle or cyclist (not the ego) annotated at "now" and at all 60 future steps,
+    its past may be partial (the rule of ``bevtraj.data.targets.select_windows`` that the
+    nuScenes and ScenarioNet sources use, with ``min_past_valid=1``); inside the BEV square around
+    the ego; moving at least ``cfg.min_target_displacement_m`` from its first annotated past step
+    to its last future step. The ``cfg.max_targets_per_step`` nearest to the ego are kept.
 
     Args:
         scene: A sim scene.
@@ -173,12 +180,15 @@ def select_windows(scene: Scene, cfg: WorldConfig) -> list[Window]:
     out = []
     kinds = np.isin(scene.agent_types, [AgentType.VEHICLE, AgentType.CYCLIST])
     e = scene.ego_index
+    valid = np.asarray(scene.valid, dtype=bool)
+    rows = np.arange(scene.num_agents)
     for t in steps:
         lo, hi = t - (PAST_STEPS - 1), t + FUTURE_STEPS
         if lo < 0 or hi >= scene.num_steps:
             continue
-        full: np.ndarray = np.all(np.asarray(scene.valid)[:, lo : hi + 1], axis=1)
-        disp = np.linalg.norm(scene.positions[:, hi] - scene.positions[:, lo], axis=1)
+        full = valid[:, t] & np.all(valid[:, t + 1 : hi + 1], axis=1)
+        start = lo + np.argmax(valid[:, lo : t + 1], axis=1)  # first annotated past step
+        disp = np.linalg.norm(scene.positions[:, hi] - scene.positions[rows, start], axis=1)
         c, s = np.cos(scene.headings[e, t]), np.sin(scene.headings[e, t])
         rel = scene.positions[:, t] - scene.positions[e, t]
         ex, ey = c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]

@@ -1,0 +1,288 @@
+"""Which agents the annotators label: visibility from the ego's LiDAR, hysteresis, 2 Hz keyframes.
+
+nuScenes labels exist only for boxes its LiDAR (or radar) hit, so an agent enters the annotated set
+when it comes into view and leaves it when it drives out of range or behind a building. The world
+does the same on its true tracks, after traffic is simulated (it works for whatever agents exist):
+
+1. **Per-step visibility** (:func:`lidar_visible`, every 10 Hz step): an agent is visible when some
+   ray of the ego's LiDAR would hit its box. A polar depth buffer around the LiDAR, azimuth bins of
+   ``VIS_AZIMUTH_BIN_DEG``, holds every (box, bin) pair of the occluders (static scenery plus every
+   agent that exists at that step, the ego excluded) with the ray's horizontal entry distance into
+   the box. Heights are taken coarsely: every occluder stands on the ground (boxes raised above
+   ``VIS_MAX_OCCLUDER_BOTTOM_M``, tree canopies, occlude nothing), so in one bin an occluder hides
+   the rays below the highest elevation that meets it (its top front edge, or the far edge of its
+   roof when that is below the sensor). In each bin, the LiDAR's beams (``lidar_beams`` slopes
+   over ``lidar_elevation_deg``) whose elevation crosses the part of the agent's box above
+   everything nearer are its returns there; an agent within the LiDAR's range is visible with at
+   least ``VIS_MIN_RETURNS`` returns over its bins.
+2. **Hysteresis** (:func:`fill_gaps`): annotators keep a track through brief occlusions, so a run
+   of at most ``VIS_GAP_STEPS`` invisible steps between two visible ones stays annotated.
+3. **2 Hz labelling** (optional, :func:`keyframe_labels`): ground truth kept only at every 5th step
+   (the keyframes, aligned to the sensor frames) and linearly interpolated in between, valid only
+   from the first to the last annotated keyframe of each run of consecutive annotated keyframes
+   (as ScenarioNet's nuScenes conversion does).
+
+The ego is always annotated. Shapes: A agents, T steps, B boxes, P (box, bin) pairs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bevtraj.conventions import KEYFRAME_STRIDE
+from bevtraj.geometry import wrap_angle
+from bevtraj.sim.config import SensorConfig, WorldConfig
+from bevtraj.sim.lidar import LIDAR_MOUNT, beam_slopes
+from bevtraj.sim.parameters import (
+    VIS_AZIMUTH_BIN_DEG,
+    VIS_GAP_STEPS,
+    VIS_MAX_OCCLUDER_BOTTOM_M,
+    VIS_MIN_RETURNS,
+)
+from bevtraj.sim.scenery import Boxes
+from bevtraj.sim.traffic import Tracks
+from bevtraj.typing import NDArrayB, NDArrayF, NDArrayI
+
+_SLOPE_CLIP = 50.0
+"""Slopes (dz per metre) are clipped to +-this, so the segmented running maximum can offset bins."""
+
+
+@dataclass(frozen=True)
+class Labels:
+    """The annotated tracks of a world (what its ``Scene`` carries).
+
+    Attributes:
+        valid: (A, T) bool, annotated steps (a subset of the steps where the agent exists).
+        positions: (A, T, 2) labelled world x, y (the true ones, or 2 Hz interpolated ones).
+        headings: (A, T) labelled yaw.
+        keyframe: (T,) bool, steps that are real annotations (all of them at 10 Hz).
+    """
+
+    valid: NDArrayB
+    positions: NDArrayF
+    headings: NDArrayF
+    keyframe: NDArrayB
+
+
+def _pairs(lo: NDArrayF, hi: NDArrayF, bins: int) -> tuple[NDArrayI, NDArrayI]:
+    """(box, bin) pairs whose bin centre azimuth lies in each box's [lo, hi] (azimuths from -pi)."""
+    width = 2 * np.pi / bins
+    first = np.ceil((lo + np.pi) / width - 0.5).astype(np.int64)
+    last = np.floor((hi + np.pi) / width - 0.5).astype(np.int64)
+    count = np.clip(last - first + 1, 0, bins)
+    box = np.repeat(np.arange(len(lo)), count)
+    start = np.repeat(first - np.concatenate(([0], np.cumsum(count)[:-1])), count)
+    col = np.mod(start + np.arange(len(box)), bins)
+    return box, col
+
+
+def _entry_exit(origin: NDArrayF, boxes: Boxes, box: NDArrayI, az: NDArrayF) -> tuple[NDArrayF, NDArrayF]:
+    """(P,) horizontal distances at which the ray of azimuth ``az`` enters and leaves box ``box``
+    (entry inf: it misses)."""
+    rel = origin - boxes.center[box]
+    c, s = np.cos(boxes.yaw[box]), np.sin(boxes.yaw[box])
+    lx, ly = c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]
+    dx, dy = np.cos(az), np.sin(az)
+    ddx, ddy = c * dx + s * dy, -s * dx + c * dy
+    ddx = np.where(np.abs(ddx) < 1e-12, 1e-12, ddx)
+    ddy = np.where(np.abs(ddy) < 1e-12, 1e-12, ddy)
+    hx, hy = boxes.half[box, 0], boxes.half[box, 1]
+    tx1, tx2 = (-hx - lx) / ddx, (hx - lx) / ddx
+    ty1, ty2 = (-hy - ly) / ddy, (hy - ly) / ddy
+    t_in = np.maximum(np.minimum(tx1, tx2), np.minimum(ty1, ty2))
+    t_out = np.minimum(np.maximum(tx1, tx2), np.maximum(ty1, ty2))
+    return np.where((t_out > t_in) & (t_in > 0), t_in, np.inf), t_out
+
+
+def visible_boxes(origin: NDArrayF, boxes: Boxes, targets: NDArrayB, cfg: SensorConfig) -> NDArrayB:
+    """Which ``targets`` among ``boxes`` a LiDAR at ``origin`` would hit (see the module docstring).
+
+    Args:
+        origin: (2,) world x, y of the LiDAR (at height ``cfg.lidar_height_m``).
+        boxes: The B boxes of the instant (occluders; the sensor's own box excluded).
+        targets: (B,) bool, the boxes to judge (the others only occlude).
+        cfg: The LiDAR's height, beam elevations and range.
+
+    Returns:
+        (B,) bool, True for targets with at least ``VIS_MIN_RETURNS`` returns within range.
+    """
+    out = np.zeros(len(boxes), dtype=bool)
+    occl = boxes.z[:, 0] <= VIS_MAX_OCCLUDER_BOTTOM_M
+    rel = boxes.center - origin
+    reach = np.linalg.norm(rel, axis=1) - np.linalg.norm(boxes.half, axis=1)
+    near = (reach < cfg.lidar_max_range_m) & (occl | targets)
+    keep = np.flatnonzero(near)
+    if not targets[keep].any():
+        return out
+    sub = boxes.select(near)
+    corners = sub.corners() - origin
+    base = np.arctan2(rel[keep, 1], rel[keep, 0])
+    ang = wrap_angle(np.arctan2(corners[..., 1], corners[..., 0]) - base[:, None])
+    bins = round(360.0 / VIS_AZIMUTH_BIN_DEG)
+    pb, pc = _pairs(base + ang.min(axis=1), base + ang.max(axis=1), bins)
+    az = (pc + 0.5) * (2 * np.pi / bins) - np.pi
+    t_in, t_out = _entry_exit(origin, sub, pb, az)
+    hit = np.isfinite(t_in)
+    pb, pc, t_in, t_out = pb[hit], pc[hit], t_in[hit], t_out[hit]
+    if not len(pb):
+        return out
+    height = cfg.lidar_height_m
+    # The highest slope that meets the box: its top front edge, or the far edge of a roof below the sensor.
+    rise = sub.z[pb, 1] - height
+    top = np.clip(rise / np.where(rise >= 0, t_in, t_out), -_SLOPE_CLIP, _SLOPE_CLIP)
+    bottom = (sub.z[pb, 0] - height) / t_in
+    # The highest occluder top nearer than each pair in its bin: segmented exclusive running max.
+    order = np.lexsort((t_in, pc))
+    pb, pc, t_in, top, bottom = pb[order], pc[order], t_in[order], top[order], bottom[order]
+    blocker = np.where(occl[keep][pb], top, -_SLOPE_CLIP) + 4 * _SLOPE_CLIP * pc
+    running = np.maximum.accumulate(blocker)
+    prev = np.empty_like(running)
+    prev[0] = -np.inf
+    prev[1:] = running[:-1]
+    first = np.ones(len(pc), dtype=bool)
+    first[1:] = pc[1:] != pc[:-1]
+    prev = np.where(first, -np.inf, prev - 4 * _SLOPE_CLIP * pc)
+    # Returns: the beams whose slope crosses the part of the box above everything nearer.
+    slopes = beam_slopes(cfg)
+    low = np.maximum(np.maximum(prev, bottom), -_SLOPE_CLIP)
+    beams = np.searchsorted(slopes, top, side="right") - np.searchsorted(slopes, low, side="right")
+    beams = np.where((t_in <= cfg.lidar_max_range_m) & targets[keep][pb], np.maximum(beams, 0), 0)
+    returns = np.bincount(pb, weights=beams, minlength=len(keep))
+    out[keep] = returns >= VIS_MIN_RETURNS
+    return out
+
+
+def lidar_visible(tracks: Tracks, static: Boxes, cfg: SensorConfig) -> NDArrayB:
+    """(A, T) bool: the agent exists and the ego's LiDAR would hit it at that step (ego: False).
+
+    Args:
+        tracks: The true tracks.
+        static: The scenery's boxes (buildings, walls, vegetation, cones, barriers).
+        cfg: The sensor rig (LiDAR height, elevations, range).
+    """
+    a, t_steps = tracks.valid.shape
+    out = np.zeros((a, t_steps), dtype=bool)
+    e = tracks.ego
+    for t in range(t_steps):
+        rows = np.flatnonzero(tracks.valid[:, t])
+        rows = rows[rows != e]
+        if not len(rows):
+            continue
+        x, y = tracks.positions[e, t]
+        c, s = np.cos(tracks.headings[e, t]), np.sin(tracks.headings[e, t])
+        origin = np.array(
+            [x + c * LIDAR_MOUNT[0] - s * LIDAR_MOUNT[1], y + s * LIDAR_MOUNT[0] + c * LIDAR_MOUNT[1]]
+        )
+        agents = Boxes(
+            tracks.positions[rows, t],
+            tracks.headings[rows, t],
+            tracks.sizes[rows, :2] / 2,
+            np.column_stack((np.zeros(len(rows)), tracks.sizes[rows, 2])),
+            np.zeros(len(rows), np.uint8),
+            rows.astype(np.int64),
+            np.zeros((len(rows), 3), np.float32),
+        )
+        both = Boxes.concat([static, agents])
+        targets = np.zeros(len(both), dtype=bool)
+        targets[len(static) :] = True
+        seen = visible_boxes(origin, both, targets, cfg)
+        out[rows, t] = seen[len(static) :]
+    return out
+
+
+def fill_gaps(visible: NDArrayB, exists: NDArrayB, max_gap: int) -> NDArrayB:
+    """Hysteresis: invisible runs of at most ``max_gap`` steps between two visible steps become visible.
+
+    Args:
+        visible: (A, T) bool per-step visibility.
+        exists: (A, T) bool, where the agent exists (a filled step must exist).
+        max_gap: Longest run of invisible steps that is filled.
+
+    Returns:
+        (A, T) bool.
+    """
+    out = visible.copy()
+    t_steps = visible.shape[1]
+    idx = np.arange(t_steps)[None]
+    last_seen = np.maximum.accumulate(np.where(visible, idx, -1), axis=1)
+    next_seen = np.minimum.accumulate(np.where(visible, idx, t_steps)[:, ::-1], axis=1)[:, ::-1]
+    gap = next_seen - last_seen - 1
+    fill = (last_seen >= 0) & (next_seen < t_steps) & (gap <= max_gap) & ~visible
+    out |= fill
+    return out & exists
+
+
+def keyframe_steps(config: WorldConfig) -> NDArrayB:
+    """(T,) bool: the 2 Hz keyframes (every 5th step, aligned to the sensor frames)."""
+    steps = np.arange(config.num_steps)
+    return np.asarray((steps - config.sensor_start) % KEYFRAME_STRIDE == 0)
+
+
+def keyframe_labels(
+    positions: NDArrayF, headings: NDArrayF, annotated: NDArrayB, keyframe: NDArrayB, ego: int
+) -> tuple[NDArrayB, NDArrayF, NDArrayF]:
+    """2 Hz labels: keyframe annotations linearly interpolated to every step (see module docstring).
+
+    Args:
+        positions: (A, T, 2) true positions.
+        headings: (A, T) true headings.
+        annotated: (A, T) bool, 10 Hz annotated steps (only keyframes are used).
+        keyframe: (T,) bool keyframes.
+        ego: The ego row (interpolated too, true outside the first .. last keyframe, always valid).
+
+    Returns:
+        (A, T) validity, (A, T, 2) positions and (A, T) headings.
+    """
+    keys = np.flatnonzero(keyframe)
+    a, t_steps = annotated.shape
+    valid = np.zeros((a, t_steps), dtype=bool)
+    pos = positions.copy()
+    head = headings.copy()
+    on = annotated[:, keys]
+    on[ego] = True
+    for k in range(len(keys)):
+        valid[on[:, k], keys[k]] = True
+        if k + 1 == len(keys):
+            break
+        k0, k1 = keys[k], keys[k + 1]
+        rows = np.flatnonzero(on[:, k] & on[:, k + 1])
+        w = ((np.arange(k0 + 1, k1) - k0) / (k1 - k0))[None]
+        p0, p1 = positions[rows, k0], positions[rows, k1]
+        pos[rows, k0 + 1 : k1] = p0[:, None] + w[..., None] * (p1 - p0)[:, None]
+        h0 = headings[rows, k0][:, None]
+        head[rows, k0 + 1 : k1] = wrap_angle(
+            h0 + w * wrap_angle(headings[rows, k1] - headings[rows, k0])[:, None]
+        )
+        valid[rows, k0 + 1 : k1] = True
+    valid[ego] = True
+    return valid, pos, head
+
+
+def annotate(tracks: Tracks, static: Boxes, config: WorldConfig) -> Labels:
+    """The labels of a world from its true tracks (see the module docstring).
+
+    With ``config.visibility_labels`` off every existing step is annotated; with
+    ``config.keyframe_labels`` on the labels are 2 Hz keyframes interpolated to 10 Hz.
+
+    Args:
+        tracks: The true tracks.
+        static: The scenery's boxes.
+        config: The world config.
+
+    Returns:
+        The labels.
+    """
+    exists = tracks.valid
+    if config.visibility_labels:
+        seen = lidar_visible(tracks, static, config.sensors)
+        annotated = fill_gaps(seen, exists, VIS_GAP_STEPS)
+    else:
+        annotated = exists.copy()
+    annotated[tracks.ego] = exists[tracks.ego]
+    if not config.keyframe_labels:
+        return Labels(annotated, tracks.positions, tracks.headings, np.ones(config.num_steps, dtype=bool))
+    keyframe = keyframe_steps(config)
+    valid, pos, head = keyframe_labels(tracks.positions, tracks.headings, annotated, keyframe, tracks.ego)
+    return Labels(valid & exists, pos, head, keyframe)
