@@ -23,7 +23,8 @@ def _cv_fde(scene, window) -> tuple[float, str]:
     """Constant-velocity final displacement error and the road class of the window's future."""
     a, t = window.target_index, window.time_index
     p = scene.positions[a]
-    vel = (p[t] - p[t - 1]) / DT
+    # A target may be annotated from "now" on only (visibility labels): then no velocity.
+    vel = (p[t] - p[t - 1]) / DT if scene.valid[a, t - 1] else np.zeros(2)
     pred = p[t] + vel * FUTURE_STEPS * DT
     fde = float(np.linalg.norm(pred - p[t + FUTURE_STEPS]))
     h = np.unwrap(scene.headings[a, t : t + FUTURE_STEPS + 1])

@@ -66,7 +66,8 @@ class SimSource(Source):
     Args:
         root: Cache folder (default ``$BEVTRAJ_SIM_CACHE`` or ``~/.cache/bevtraj/sim``).
         num_scenes: Scenes per split, e.g. ``{"train": 200, "val": 40, "test": 40}``.
-        config: A ``WorldConfig``, a preset name (``default``, ``demo``, ``tiny``) or a mapping of fields.
+        config: A ``WorldConfig``, a preset name (``default``, ``demo``, ``realistic``, ``tiny``) or a
+            mapping of fields.
         workers: Processes used to generate missing shards.
         shard_size: Scenes per shard file.
         progress: Show a progress bar while generating.
