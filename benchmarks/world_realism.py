@@ -285,7 +285,8 @@ def sim_statistics(
     g2, g10, frames = [], [], []
     for name in src.scene_names("train"):
         scene = src.load_scene(name)
-        g2.append(st.track_grid(scene, stride=KEYFRAME_STRIDE))
+        # A world with 2 Hz keyframe labels (``keyframe_labels``) is measured on its keyframes.
+        g2.append(st.track_grid(scene, stride=KEYFRAME_STRIDE if np.all(scene.keyframe) else 1))
         g10.append(st.track_grid(scene, stride=1))
         frames += [(scene.sensors[t], "night" not in scene.tags) for t in sorted(scene.sensors)]
     sensor_xy = (float(LIDAR_MOUNT[0]), float(LIDAR_MOUNT[1]))
