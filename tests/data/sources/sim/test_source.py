@@ -60,15 +60,18 @@ def test_splits_use_disjoint_seeds(source) -> None:
         source.load_scene("scene-0001")
 
 
-def test_windows_have_full_past_and_future_near_the_ego(source, tiny_config) -> None:
+def test_windows_have_a_valid_now_and_full_future_near_the_ego(source, tiny_config) -> None:
+    # Visibility labels (issue 13): a target's past may be partial, as on nuScenes; "now" and all
+    # 60 future steps are annotated, and it moves from its first annotated step to its last.
     scene = source.load_scene("sim-train-00000")
     windows = source.windows(scene, "train")
     assert windows
     assert {w.time_index for w in windows} <= set(scene.sensors)
     assert any(w.target_index == scene.ego_index for w in windows)
     for w in windows:
-        lo, hi = w.time_index - PAST_STEPS + 1, w.time_index + FUTURE_STEPS
-        assert scene.valid[w.target_index, lo : hi + 1].all()
+        start, hi = w.time_index - PAST_STEPS + 1, w.time_index + FUTURE_STEPS
+        assert scene.valid[w.target_index, w.time_index : hi + 1].all()
+        lo = start + int(np.argmax(scene.valid[w.target_index, start : w.time_index + 1]))
         assert scene.agent_types[w.target_index] in (AgentType.VEHICLE, AgentType.CYCLIST)
         gap = scene.positions[w.target_index, w.time_index] - scene.positions[scene.ego_index, w.time_index]
         assert np.linalg.norm(gap) < tiny_config.bev_range_m * np.sqrt(2)
