@@ -132,14 +132,14 @@ VIS_AZIMUTH_BIN_DEG = 0.25
 """Azimuth bin of the polar occlusion buffer (degrees): a box narrower than this may fall between bins."""
 VIS_MAX_OCCLUDER_BOTTOM_M = 0.5
 """Boxes whose bottom is higher than this (tree canopies) occlude nothing."""
-VIS_MIN_RETURNS = 8
+VIS_MIN_RETURNS = 2
 """An agent is visible at a step with at least this many LiDAR returns (beam x azimuth bin) on its
-box: the ideal caster has no dropout, weak returns or beam divergence, and annotators need a few
-points to place a box. With ``VIS_GAP_STEPS`` tuned on 12 demo scenes (world ``sim-4``) to
-nuScenes-mini's full 2 s pasts, full 6 s futures, track completeness and whole-log tracks (within
-3 pp each); retune when the world's agents change."""
-VIS_GAP_STEPS = 6
-"""Annotators keep a track through an occlusion of at most this many 10 Hz steps."""
+box (nuScenes annotated boxes with LiDAR points; the ideal caster has no dropout or weak returns, so
+two rather than one). With ``VIS_GAP_STEPS`` tuned on 12 demo scenes of the populated world
+(``sim-4``: parked rows, crowds, road works) to nuScenes-mini's full 2 s pasts, full 6 s futures,
+track completeness and whole-log tracks; retune when the world's agents change."""
+VIS_GAP_STEPS = 20
+"""Annotators keep a track through an occlusion of at most this many 10 Hz steps (2 s)."""
 
 # Pedestrians.
 PED_SIZE_M = ((0.5, 0.7), (0.5, 0.7), (1.55, 1.9))
