@@ -158,3 +158,26 @@ def test_population_is_deterministic() -> None:
     a, b = build_world(2, _config()), build_world(2, _config())
     assert a.tracks.positions.tobytes() == b.tracks.positions.tobytes()
     assert a.tracks.types.tobytes() == b.tracks.types.tobytes()
+
+
+def test_a_crowd_walk_at_once_matches_the_step_by_step_walker() -> None:
+    from bevtraj.geometry import arc_length
+    from bevtraj.sim.traffic.pedestrians import Pedestrian, step_pedestrians, walk_path
+    from bevtraj.sim.traffic.recorder import TrackRecorder
+
+    # An L-shaped sidewalk walk, ended before the scene is (the walker then leaves the scene).
+    path = np.concatenate(
+        [np.c_[np.arange(0, 10, 0.25), np.zeros(40)], np.c_[np.full(40, 10.0), np.arange(0, 10, 0.25)]]
+    )
+    s_path = arc_length(path)
+    steps, speed = 200, 1.3
+    loop = TrackRecorder(steps)
+    ped = Pedestrian(loop.new_row(int(AgentType.PEDESTRIAN), (0.6, 0.6, 1.7)), path, s_path, speed, 0.0, None)
+    for t in range(steps):
+        step_pedestrians([ped], [], t, np.zeros(0, dtype=bool), loop)
+    xy, heading = walk_path(path, s_path, speed, steps)
+    n = int(loop.valid[0].sum())
+    assert loop.valid[0][:n].all() and 100 < n < steps  # valid from the start until it walks off
+    assert len(xy) == n
+    np.testing.assert_allclose(xy, loop.positions[0][:n], atol=1e-9)
+    np.testing.assert_allclose(heading, loop.headings[0][:n], atol=1e-12)

@@ -144,6 +144,19 @@ def step_pedestrians(
         recorder.record(p.row, t, xy, float(np.arctan2(d[1], d[0])))
 
 
+def walk_path(path: NDArrayF, s_path: NDArrayF, speed: float, num_steps: int) -> tuple[NDArrayF, NDArrayF]:
+    """Poses of a walker that never stops or crosses, as :func:`step_pedestrians` moves one, for all
+    steps at once: (n, 2) positions and (n,) headings for steps 0 .. n - 1 until it reaches the end
+    of ``path`` (M, 2) with arc length ``s_path`` (M,)."""
+    s = speed * DT * np.arange(num_steps)
+    s = s[s < s_path[-1]]
+    k = np.clip(np.searchsorted(s_path, s) - 1, 0, len(path) - 2)
+    f = (s - s_path[k]) / np.maximum(s_path[k + 1] - s_path[k], 1e-9)
+    xy = path[k] * (1 - f)[:, None] + path[k + 1] * f[:, None]
+    d = path[k + 1] - path[k]
+    return xy, np.arctan2(d[:, 1], d[:, 0])
+
+
 def crosswalk_clear(ci: int, vehicles: list[Vehicle]) -> bool:
     """A pedestrian may step onto crosswalk ``ci`` only if every vehicle bound for it can stop."""
     for v in vehicles:

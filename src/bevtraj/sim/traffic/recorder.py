@@ -63,6 +63,13 @@ class TrackRecorder:
         self.headings[row][t] = heading
         self.valid[row][t] = True
 
+    def record_span(self, row: int, xy: NDArrayF, heading: NDArrayF) -> None:
+        """Agent ``row`` is at ``xy[t]`` (n, 2) with ``heading[t]`` (n,) for steps 0 .. n - 1."""
+        n = len(xy)
+        self.positions[row][:n] = xy
+        self.headings[row][:n] = heading
+        self.valid[row][:n] = True
+
     def hold(self, row: int, xy: npt.ArrayLike, heading: float) -> None:
         """Agent ``row`` stands at ``xy`` with ``heading`` over the whole scene."""
         self.positions[row][:] = xy

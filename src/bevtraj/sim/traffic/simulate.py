@@ -40,7 +40,7 @@ from bevtraj.sim.parameters import (
 from bevtraj.sim.roads import Lane, RoadNetwork
 from bevtraj.sim.scenery import Closure, Scenery
 from bevtraj.sim.traffic.junctions import build_signals, junction_conflicts
-from bevtraj.sim.traffic.pedestrians import Pedestrian, crowd, pedestrian_paths, step_pedestrians
+from bevtraj.sim.traffic.pedestrians import Pedestrian, crowd, pedestrian_paths, step_pedestrians, walk_path
 from bevtraj.sim.traffic.recorder import TrackRecorder, Tracks
 from bevtraj.sim.traffic.routes import RouteBank, build_route
 from bevtraj.sim.traffic.vehicles import (
@@ -263,8 +263,10 @@ def simulate(net: RoadNetwork, scenery: Scenery, cfg: WorldConfig, rng: np.rando
     drive = ego.route.xy[: int(ego.v_des * T * DT / ROUTE_STEP) + 1]
     extra = crowd(net, cfg, crowd_rng, drive)
     for (path, s_path), speed in zip(extra.walks, extra.walk_speed, strict=True):
+        # Crowd walkers never cross or wait: their whole walk is known now (one vector op each
+        # instead of a Python step per walker and step).
         row = recorder.new_row(AgentType.PEDESTRIAN, _ped_size(crowd_rng))
-        peds.append(Pedestrian(row, path, s_path, speed, 0.0, None))
+        recorder.record_span(row, *walk_path(path, s_path, speed, T))
     for x, y, h in extra.standing:
         recorder.hold(recorder.new_row(AgentType.PEDESTRIAN, _ped_size(crowd_rng)), (x, y), float(h))
     cw_busy = np.zeros(len(net.crosswalks), dtype=bool)
