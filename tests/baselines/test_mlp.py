@@ -192,3 +192,17 @@ def test_overfits_one_small_batch() -> None:
     pred = model.predict(batch)
     agree = (pred.probs.argmax(-1) == best_mode(pred.trajs, gt, valid)).float().mean().item()
     assert agree >= 0.75
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("sigma_min", 0.0), ("reg_weight", -1.0), ("cls_weight", -0.5), ("smooth_l1_beta", 0.0)],
+)
+def test_both_baselines_refuse_a_bad_shared_loss_field(field: str, value: float) -> None:
+    from bevtraj.baselines.hdmap import HDMapConfig
+    from bevtraj.baselines.mlp import MLPConfig
+
+    for cls in (MLPConfig, HDMapConfig):
+        with pytest.raises(ValueError, match=rf"{cls.__name__}\.{field} is out of range"):
+            cls(**{field: value}).validate()
+        cls().validate()

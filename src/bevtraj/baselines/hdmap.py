@@ -26,7 +26,7 @@ import torch
 from torch import nn
 
 from bevtraj.baselines.hdmap_inputs import POINT_FEATURES, agent_inputs, map_points
-from bevtraj.baselines.velocity_modes import velocity_prediction, wta_loss
+from bevtraj.baselines.velocity_modes import WTALossConfig, velocity_prediction, wta_loss
 from bevtraj.conventions import FUTURE_STEPS, NUM_AGENT_FEATURES, PAST_STEPS
 from bevtraj.data.map_crop import VectorMapConfig
 from bevtraj.data.schema import Batch
@@ -38,7 +38,7 @@ FUSIONS: tuple[str, ...] = ("early", "late")
 
 
 @dataclass
-class HDMapConfig:
+class HDMapConfig(WTALossConfig):
     """The HD-map baseline (the ``hdmap`` section of an experiment config).
 
     The number of modes is the experiment's ``model.num_modes`` (one K for every model of a table).
@@ -57,11 +57,8 @@ class HDMapConfig:
         ffn_dim: Feed-forward width of every transformer layer.
         dropout: Dropout of the transformer layers.
         fusion: ``early`` (one encoder over agent and map tokens) or ``late`` (one per modality).
-        sigma_min: Floor of the predicted sigmas (metres).
-        reg_weight: Weight of the means' SmoothL1.
-        sigma_weight: Weight of the sigmas' Gaussian NLL.
-        cls_weight: Weight of the mode cross-entropy.
-        smooth_l1_beta: SmoothL1 transition (metres).
+
+    The loss fields (``sigma_min``, ``reg_weight``, ...) are :class:`WTALossConfig`'s.
     """
 
     map_range_m: float = 50.0
@@ -75,11 +72,6 @@ class HDMapConfig:
     ffn_dim: int = 128
     dropout: float = 0.0
     fusion: str = "early"
-    sigma_min: float = 0.01
-    reg_weight: float = 1.0
-    sigma_weight: float = 0.1
-    cls_weight: float = 1.0
-    smooth_l1_beta: float = 1.0
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad field."""
@@ -95,7 +87,7 @@ class HDMapConfig:
             ("ffn_dim", self.ffn_dim >= 1),
             ("dropout", 0 <= self.dropout < 1),
             ("fusion", self.fusion in FUSIONS),
-            ("sigma_min", self.sigma_min > 0),
+            *self.loss_checks(),
         )
         for name, ok in checks:
             if not ok:

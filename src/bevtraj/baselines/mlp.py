@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from bevtraj.baselines.velocity_modes import velocity_prediction, wta_loss
+from bevtraj.baselines.velocity_modes import WTALossConfig, velocity_prediction, wta_loss
 from bevtraj.conventions import FUTURE_STEPS, PAST_STEPS, AgentFeature
 from bevtraj.data.schema import Batch
 from bevtraj.model.scaling import MOTION_SCALE_M
@@ -31,7 +31,7 @@ _STEP_FEATURES = len(_COLUMNS) + 1
 
 
 @dataclass
-class MLPConfig:
+class MLPConfig(WTALossConfig):
     """The MLP baseline.
 
     The number of modes is the experiment's ``model.num_modes`` (one value for every model of a
@@ -41,21 +41,13 @@ class MLPConfig:
         hidden_dim: Width of the hidden layers.
         num_layers: Linear layers (>= 2).
         neighbours: Agent slots after the target whose current state is an input.
-        sigma_min: Floor of the predicted sigmas (metres).
-        reg_weight: Weight of the means' SmoothL1.
-        sigma_weight: Weight of the sigmas' Gaussian NLL.
-        cls_weight: Weight of the mode cross-entropy.
-        smooth_l1_beta: SmoothL1 transition (metres).
+
+    The loss fields (``sigma_min``, ``reg_weight``, ...) are :class:`WTALossConfig`'s.
     """
 
     hidden_dim: int = 512
     num_layers: int = 3
     neighbours: int = 8
-    sigma_min: float = 0.01
-    reg_weight: float = 1.0
-    sigma_weight: float = 0.1
-    cls_weight: float = 1.0
-    smooth_l1_beta: float = 1.0
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad field."""
@@ -63,7 +55,7 @@ class MLPConfig:
             ("hidden_dim", self.hidden_dim >= 1),
             ("num_layers", self.num_layers >= 2),
             ("neighbours", self.neighbours >= 0),
-            ("sigma_min", self.sigma_min > 0),
+            *self.loss_checks(),
         )
         for name, ok in checks:
             if not ok:

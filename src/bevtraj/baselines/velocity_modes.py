@@ -3,7 +3,7 @@ winner-takes-all (:func:`bevtraj.model.losses.wta_terms`)."""
 
 from __future__ import annotations
 
-from typing import Protocol
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -15,14 +15,32 @@ from bevtraj.model.scaling import MOTION_SCALE_M
 from bevtraj.prediction import Prediction, PredictionAux, require_aux
 
 
-class WTAWeights(Protocol):
-    """The loss fields both baselines' configs have."""
+@dataclass
+class WTALossConfig:
+    """The loss settings both baselines' configs share (their sections ``mlp`` and ``hdmap``).
 
-    sigma_min: float
-    reg_weight: float
-    sigma_weight: float
-    cls_weight: float
-    smooth_l1_beta: float
+    Attributes:
+        sigma_min: Floor of the predicted sigmas (metres).
+        reg_weight: Weight of the means' SmoothL1.
+        sigma_weight: Weight of the sigmas' Gaussian NLL.
+        cls_weight: Weight of the mode cross-entropy.
+        smooth_l1_beta: SmoothL1 transition (metres).
+    """
+
+    sigma_min: float = 0.01
+    reg_weight: float = 1.0
+    sigma_weight: float = 0.1
+    cls_weight: float = 1.0
+    smooth_l1_beta: float = 1.0
+
+    def loss_checks(self) -> tuple[tuple[str, bool], ...]:
+        """(field, in range) for every loss field."""
+        weights = ("reg_weight", "sigma_weight", "cls_weight")
+        return (
+            ("sigma_min", self.sigma_min > 0),
+            *((name, getattr(self, name) >= 0) for name in weights),
+            ("smooth_l1_beta", self.smooth_l1_beta > 0),
+        )
 
 
 def velocity_prediction(raw: torch.Tensor, logits: torch.Tensor, sigma_min: float) -> Prediction:
@@ -37,7 +55,7 @@ def velocity_prediction(raw: torch.Tensor, logits: torch.Tensor, sigma_min: floa
     return Prediction(trajs, logits.softmax(-1), None, aux)
 
 
-def wta_loss(pred: Prediction, batch: Batch, cfg: WTAWeights) -> dict[str, torch.Tensor]:
+def wta_loss(pred: Prediction, batch: Batch, cfg: WTALossConfig) -> dict[str, torch.Tensor]:
     """``reg``, ``sigma``, ``cls`` (weighted) and ``total`` of the target's winning mode."""
     gt = batch.agents_future[:, 0, :, :2]
     valid = batch.agents_future_valid[:, 0]
