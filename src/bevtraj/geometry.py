@@ -29,13 +29,12 @@ from bevtraj.typing import NDArrayF
 ArrayT = TypeVar("ArrayT", np.ndarray, torch.Tensor)
 
 
-def wrap_angle(angle: ArrayT) -> ArrayT:
-    """Wrap angles to [-pi, pi)."""
+AngleT = TypeVar("AngleT", float, np.ndarray, torch.Tensor)
+
+
+def wrap_angle(angle: AngleT) -> AngleT:
+    """Wrap angles (a float, an array or a tensor) to [-pi, pi)."""
     return (angle + np.pi) % (2 * np.pi) - np.pi
-
-
-def _wrap(angle: float) -> float:
-    return float((angle + np.pi) % (2 * np.pi) - np.pi)
 
 
 @dataclass(frozen=True)
@@ -82,7 +81,7 @@ class SE2:
     def compose(self, other: SE2) -> SE2:
         """``self ∘ other``: first ``other`` (c -> b), then ``self`` (b -> a); gives c -> a."""
         tx, ty = self.rotation() @ np.array([other.x, other.y])
-        return SE2(self.x + tx, self.y + ty, _wrap(self.theta + other.theta))
+        return SE2(self.x + tx, self.y + ty, wrap_angle(self.theta + other.theta))
 
     def __matmul__(self, other: SE2) -> SE2:
         return self.compose(other)
@@ -93,7 +92,7 @@ class SE2:
         return SE2(
             -(c * self.x + s * self.y),
             -(-s * self.x + c * self.y),
-            _wrap(-self.theta),
+            wrap_angle(-self.theta),
         )
 
     def apply_points(self, points: npt.ArrayLike) -> NDArrayF:
@@ -231,10 +230,14 @@ def arc_length(xy: NDArrayF) -> NDArrayF:
 
 
 def resample_uniform(xy: NDArrayF, step: float) -> NDArrayF:
-    """Resample a polyline (M, 2) at uniform arc length ``step`` (the end point kept)."""
+    """Resample a polyline (M, 2) at uniform arc length of at most ``step``, both ends kept.
+
+    A length a rounding error above a whole number of steps (30 m summed as 30.000000001) gets no
+    extra point.
+    """
     seg = np.linalg.norm(np.diff(xy, axis=0), axis=1)
     s = np.concatenate(([0.0], np.cumsum(seg)))
-    n = max(int(np.ceil(s[-1] / step)), 1)
+    n = max(int(np.ceil(s[-1] / step - 1e-9)), 1)
     t = np.linspace(0.0, s[-1], n + 1)
     return np.stack((np.interp(t, s, xy[:, 0]), np.interp(t, s, xy[:, 1])), axis=1)
 

@@ -10,11 +10,11 @@ import pytest
 
 from bevtraj.data.collate import collate_samples
 from bevtraj.data.dataset import WindowDataset
-from bevtraj.data.map_crop import VectorMapConfig, crop_vector_map, resample_polyline
+from bevtraj.data.map_crop import VectorMapConfig, crop_vector_map
 from bevtraj.data.schema import DataError, Scene, Window
 from bevtraj.data.vector_map import MapType, SceneMap, build_scene_map
 from bevtraj.data.windows import make_sample
-from bevtraj.geometry import SE2
+from bevtraj.geometry import SE2, resample_uniform
 
 T = 100
 LANE = int(MapType.LANE)
@@ -53,7 +53,7 @@ def test_crop_matches_brute_force(seed: int) -> None:
     for line, kind in zip(m.polylines, m.types, strict=True):
         if kind == int(MapType.CROSSWALK):
             line = np.concatenate((line, line[:1]))
-        dense = resample_polyline(line, 2.0)
+        dense = resample_uniform(line, 2.0)
         keep = (np.abs(to_frame(dense, ego)) <= 40.0).all(axis=1)
         expected += [(*p, kind) for p in to_frame(dense[keep], target)]
     valid = out["map_points_valid"]

@@ -21,7 +21,7 @@ import numpy as np
 
 from bevtraj.data.schema import DataError
 from bevtraj.data.vector_map import MapType, SceneMap
-from bevtraj.geometry import SE2
+from bevtraj.geometry import SE2, resample_uniform
 from bevtraj.typing import NDArray
 
 
@@ -136,15 +136,6 @@ def crop_vector_map(
     return out
 
 
-def resample_polyline(line: NDArray, spacing: float) -> NDArray:
-    """(L, 2) polyline -> (L', 2) points every ``spacing`` metres of arc length, both ends kept."""
-    seg = np.linalg.norm(np.diff(line, axis=0), axis=1)
-    arc = np.concatenate(([0.0], np.cumsum(seg)))
-    n = max(int(np.ceil(arc[-1] / spacing - 1e-9)), 1)
-    t = np.linspace(0.0, arc[-1], n + 1)
-    return np.stack((np.interp(t, arc, line[:, 0]), np.interp(t, arc, line[:, 1])), axis=1)
-
-
 def _cut(scene_map: SceneMap, config: VectorMapConfig) -> Pieces:
     p = config.points_per_polyline
     points: list[NDArray] = []
@@ -156,7 +147,7 @@ def _cut(scene_map: SceneMap, config: VectorMapConfig) -> Pieces:
     for i, line in enumerate(scene_map.polylines):
         if int(scene_map.types[i]) == int(MapType.CROSSWALK) and not np.allclose(line[0], line[-1]):
             line = np.concatenate((line, line[:1]))
-        dense = resample_polyline(line, config.point_spacing_m)
+        dense = resample_uniform(line, config.point_spacing_m)
         first.append(len(points))
         for start in range(0, max(len(dense) - 1, 1), p - 1):
             chunk = dense[start : start + p]

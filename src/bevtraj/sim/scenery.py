@@ -9,7 +9,7 @@ import numpy as np
 import numpy.typing as npt
 
 from bevtraj.conventions import AgentType, BEVClass
-from bevtraj.geometry import arc_length, box_corners, tangent_headings
+from bevtraj.geometry import arc_length, box_corners, tangent_headings, wrap_angle
 from bevtraj.sim.config import WorldConfig
 from bevtraj.sim.parameters import (
     BARRIER_GAP_M,
@@ -327,7 +327,7 @@ def build_scenery(
             _a, _f, x, y, yaw = slots[int(i)]
             length, width = float(rng.uniform(4.0, 5.0)), float(rng.uniform(1.75, 1.95))
             # Not geometry.wrap_angle: it differs in the last bit (worlds must not change).
-            parked.append((x, y, float(np.arctan2(np.sin(yaw), np.cos(yaw))), length, width))
+            parked.append((x, y, float(wrap_angle(yaw)), length, width))
             placed.take(x, y, parked[-1][2], length, width)
             taken[int(i)] = True
     _roadworks(net, cfg, pop, placed)
@@ -538,7 +538,7 @@ def _parked_rows(
             continue
         _p, kind, ln, wd, ht = classes[int(rng.choice(len(classes), p=probs / probs.sum()))]
         size = (float(rng.uniform(*ln)), float(rng.uniform(*wd)), float(rng.uniform(*ht)))
-        h = float(np.arctan2(np.sin(yaw), np.cos(yaw)))
+        h = float(wrap_angle(yaw))
         if placed.free(x, y, h, size[0], size[1], PARKED_GAP_M):
             mat = Material.VEHICLE if kind == AgentType.VEHICLE else Material.CYCLIST
             placed.add(x, y, h, size, int(kind), int(mat))
