@@ -43,7 +43,47 @@ class Hits:
     box: npt.NDArray[np.int64]
 
 
-def _columns_for(
+def footprint_slab(
+    loc_x: NDArrayF,
+    loc_y: NDArrayF,
+    cos_yaw: NDArrayF,
+    sin_yaw: NDArrayF,
+    dx: NDArrayF,
+    dy: NDArrayF,
+    half_x: NDArrayF,
+    half_y: NDArrayF,
+) -> tuple[NDArrayF, NDArrayF, NDArrayF, NDArrayF]:
+    """2D slab test of horizontal rays against box footprints, one ray and one box per pair.
+
+    Args:
+        loc_x: (P,) ray origin x in the box frame (``loc_y``: y).
+        loc_y: (P,) ray origin y in the box frame.
+        cos_yaw: (P,) cosine of the box yaw (``sin_yaw``: sine).
+        sin_yaw: (P,) sine of the box yaw.
+        dx: (P,) world x of the unit ray direction (``dy``: y).
+        dy: (P,) world y of the unit ray direction.
+        half_x: (P,) half length of the box (``half_y``: half width).
+        half_y: (P,) half width of the box.
+
+    Returns:
+        Entry and exit distances t_in, t_out (P,) (a hit where t_out > t_in > 0) and the entry
+        face's normal (nx, ny) (P,) each in the box frame.
+    """
+    ddx = cos_yaw * dx + sin_yaw * dy
+    ddy = -sin_yaw * dx + cos_yaw * dy
+    ddx = np.where(np.abs(ddx) < 1e-12, 1e-12, ddx)
+    ddy = np.where(np.abs(ddy) < 1e-12, 1e-12, ddy)
+    tx1, tx2 = (-half_x - loc_x) / ddx, (half_x - loc_x) / ddx
+    ty1, ty2 = (-half_y - loc_y) / ddy, (half_y - loc_y) / ddy
+    txn, tyn = np.minimum(tx1, tx2), np.minimum(ty1, ty2)
+    t_in = np.maximum(txn, tyn)
+    t_out = np.minimum(np.maximum(tx1, tx2), np.maximum(ty1, ty2))
+    x_axis = txn >= tyn
+    sign = np.where(x_axis, -np.sign(ddx), -np.sign(ddy))
+    return t_in, t_out, np.where(x_axis, sign, 0.0), np.where(x_axis, 0.0, sign)
+
+
+def columns_for(
     lo: NDArrayF, hi: NDArrayF, az: NDArrayF, full_circle: bool
 ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
     """(box, column) pairs whose column azimuth lies in each box's [lo, hi] interval."""
@@ -114,24 +154,14 @@ def cast(
         base = np.arctan2(rel[keep, 1], rel[keep, 0])
         ang = (np.arctan2(corners[..., 1], corners[..., 0]) - base[:, None] + np.pi) % (2 * np.pi) - np.pi
         lo, hi = base + ang.min(axis=1), base + ang.max(axis=1)
-        pb, pc = _columns_for(lo, hi, az, full_circle)
+        pb, pc = columns_for(lo, hi, az, full_circle)
         b = keep[pb]
-        # 2D slab test of the column's horizontal ray against the box footprint.
-        ddx = cy_[b] * dx[pc] + sy_[b] * dy[pc]
-        ddy = -sy_[b] * dx[pc] + cy_[b] * dy[pc]
-        ddx = np.where(np.abs(ddx) < 1e-12, 1e-12, ddx)
-        ddy = np.where(np.abs(ddy) < 1e-12, 1e-12, ddy)
-        hx, hy = boxes.half[b, 0], boxes.half[b, 1]
-        tx1, tx2 = (-hx - loc_x[b]) / ddx, (hx - loc_x[b]) / ddx
-        ty1, ty2 = (-hy - loc_y[b]) / ddy, (hy - loc_y[b]) / ddy
-        txn, tyn = np.minimum(tx1, tx2), np.minimum(ty1, ty2)
-        t_in = np.maximum(txn, tyn)
-        t_out = np.minimum(np.maximum(tx1, tx2), np.maximum(ty1, ty2))
+        t_in, t_out, nlx, nly = footprint_slab(
+            loc_x[b], loc_y[b], cy_[b], sy_[b], dx[pc], dy[pc], boxes.half[b, 0], boxes.half[b, 1]
+        )
         hit2d = (t_out > t_in) & (t_in > 0)
         pb, pc, b, t_in, t_out = pb[hit2d], pc[hit2d], b[hit2d], t_in[hit2d], t_out[hit2d]
-        x_axis = (txn >= tyn)[hit2d]
-        sign = np.where(x_axis, -np.sign(ddx[hit2d]), -np.sign(ddy[hit2d]))
-        nlx, nly = np.where(x_axis, sign, 0.0), np.where(x_axis, 0.0, sign)
+        nlx, nly = nlx[hit2d], nly[hit2d]
         nwx = cy_[b] * nlx - sy_[b] * nly
         nwy = sy_[b] * nlx + cy_[b] * nly
         kk = slope[pc]  # (P, R)

@@ -41,6 +41,7 @@ from bevtraj.sim.parameters import (
     VIS_MAX_OCCLUDER_BOTTOM_M,
     VIS_MIN_RETURNS,
 )
+from bevtraj.sim.raycast import columns_for, footprint_slab
 from bevtraj.sim.scenery import Boxes
 from bevtraj.sim.traffic import Tracks
 from bevtraj.typing import NDArrayB, NDArrayF, NDArrayI
@@ -66,33 +67,14 @@ class Labels:
     keyframe: NDArrayB
 
 
-def _pairs(lo: NDArrayF, hi: NDArrayF, bins: int) -> tuple[NDArrayI, NDArrayI]:
-    """(box, bin) pairs whose bin centre azimuth lies in each box's [lo, hi] (azimuths from -pi)."""
-    width = 2 * np.pi / bins
-    first = np.ceil((lo + np.pi) / width - 0.5).astype(np.int64)
-    last = np.floor((hi + np.pi) / width - 0.5).astype(np.int64)
-    count = np.clip(last - first + 1, 0, bins)
-    box = np.repeat(np.arange(len(lo)), count)
-    start = np.repeat(first - np.concatenate(([0], np.cumsum(count)[:-1])), count)
-    col = np.mod(start + np.arange(len(box)), bins)
-    return box, col
-
-
 def _entry_exit(origin: NDArrayF, boxes: Boxes, box: NDArrayI, az: NDArrayF) -> tuple[NDArrayF, NDArrayF]:
     """(P,) horizontal distances at which the ray of azimuth ``az`` enters and leaves box ``box``
     (entry inf: it misses)."""
     rel = origin - boxes.center[box]
     c, s = np.cos(boxes.yaw[box]), np.sin(boxes.yaw[box])
     lx, ly = c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]
-    dx, dy = np.cos(az), np.sin(az)
-    ddx, ddy = c * dx + s * dy, -s * dx + c * dy
-    ddx = np.where(np.abs(ddx) < 1e-12, 1e-12, ddx)
-    ddy = np.where(np.abs(ddy) < 1e-12, 1e-12, ddy)
     hx, hy = boxes.half[box, 0], boxes.half[box, 1]
-    tx1, tx2 = (-hx - lx) / ddx, (hx - lx) / ddx
-    ty1, ty2 = (-hy - ly) / ddy, (hy - ly) / ddy
-    t_in = np.maximum(np.minimum(tx1, tx2), np.minimum(ty1, ty2))
-    t_out = np.minimum(np.maximum(tx1, tx2), np.maximum(ty1, ty2))
+    t_in, t_out, _, _ = footprint_slab(lx, ly, c, s, np.cos(az), np.sin(az), hx, hy)
     return np.where((t_out > t_in) & (t_in > 0), t_in, np.inf), t_out
 
 
@@ -121,8 +103,9 @@ def visible_boxes(origin: NDArrayF, boxes: Boxes, targets: NDArrayB, cfg: Sensor
     base = np.arctan2(rel[keep, 1], rel[keep, 0])
     ang = wrap_angle(np.arctan2(corners[..., 1], corners[..., 0]) - base[:, None])
     bins = round(360.0 / VIS_AZIMUTH_BIN_DEG)
-    pb, pc = _pairs(base + ang.min(axis=1), base + ang.max(axis=1), bins)
-    az = (pc + 0.5) * (2 * np.pi / bins) - np.pi
+    centres = (np.arange(bins) + 0.5) * (2 * np.pi / bins) - np.pi
+    pb, pc = columns_for(base + ang.min(axis=1), base + ang.max(axis=1), centres, full_circle=True)
+    az = centres[pc]
     t_in, t_out = _entry_exit(origin, sub, pb, az)
     hit = np.isfinite(t_in)
     pb, pc, t_in, t_out = pb[hit], pc[hit], t_in[hit], t_out[hit]
@@ -166,29 +149,19 @@ def lidar_visible(tracks: Tracks, static: Boxes, cfg: SensorConfig) -> NDArrayB:
     out = np.zeros((a, t_steps), dtype=bool)
     e = tracks.ego
     for t in range(t_steps):
-        rows = np.flatnonzero(tracks.valid[:, t])
-        rows = rows[rows != e]
-        if not len(rows):
+        agents = tracks.boxes_at(t)
+        if not len(agents):
             continue
         x, y = tracks.positions[e, t]
         c, s = np.cos(tracks.headings[e, t]), np.sin(tracks.headings[e, t])
         origin = np.array(
             [x + c * LIDAR_MOUNT[0] - s * LIDAR_MOUNT[1], y + s * LIDAR_MOUNT[0] + c * LIDAR_MOUNT[1]]
         )
-        agents = Boxes(
-            tracks.positions[rows, t],
-            tracks.headings[rows, t],
-            tracks.sizes[rows, :2] / 2,
-            np.column_stack((np.zeros(len(rows)), tracks.sizes[rows, 2])),
-            np.zeros(len(rows), np.uint8),
-            rows.astype(np.int64),
-            np.zeros((len(rows), 3), np.float32),
-        )
         both = Boxes.concat([static, agents])
         targets = np.zeros(len(both), dtype=bool)
         targets[len(static) :] = True
         seen = visible_boxes(origin, both, targets, cfg)
-        out[rows, t] = seen[len(static) :]
+        out[agents.instance, t] = seen[len(static) :]
     return out
 
 

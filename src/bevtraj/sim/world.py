@@ -79,20 +79,7 @@ class World:
 
     def boxes_at(self, t: int, include_ego: bool = False) -> Boxes:
         """Static boxes plus every agent valid at step ``t`` (instance = agent row)."""
-        tr = self.tracks
-        rows = np.flatnonzero(tr.valid[:, t])
-        if not include_ego:
-            rows = rows[rows != tr.ego]
-        mats = self.agent_materials[rows]
-        agents = Boxes(
-            tr.positions[rows, t].copy(),
-            tr.headings[rows, t].copy(),
-            tr.sizes[rows, :2] / 2,
-            np.column_stack((np.zeros(len(rows)), tr.sizes[rows, 2])),
-            mats,
-            rows.astype(np.int64),
-            self.agent_colors[rows],
-        )
+        agents = self.tracks.boxes_at(t, include_ego, self.agent_materials, self.agent_colors)
         return Boxes.concat([self.scenery.boxes, agents])
 
     def render_lidar(self, t: int) -> tuple[np.ndarray, np.ndarray]:

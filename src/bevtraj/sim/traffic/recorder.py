@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from bevtraj.sim.scenery import Boxes
 from bevtraj.sim.traffic.junctions import NO_SIGNALS, Signals
 from bevtraj.typing import NDArrayB, NDArrayF
 
@@ -31,6 +32,34 @@ class Tracks:
     parked: NDArrayB
     heavy: bool
     signals: Signals = NO_SIGNALS
+
+    def boxes_at(
+        self,
+        t: int,
+        include_ego: bool = False,
+        material: npt.NDArray[np.uint8] | None = None,
+        color: NDArrayF | None = None,
+    ) -> Boxes:
+        """The boxes of every agent that exists at step ``t`` (instance = agent row).
+
+        Args:
+            t: Step.
+            include_ego: Also the ego's box.
+            material: (A,) ``Material`` code of every agent (zeros if None).
+            color: (A, 3) base colour of every agent (zeros if None).
+        """
+        rows = np.flatnonzero(self.valid[:, t])
+        if not include_ego:
+            rows = rows[rows != self.ego]
+        return Boxes(
+            self.positions[rows, t],
+            self.headings[rows, t],
+            self.sizes[rows, :2] / 2,
+            np.column_stack((np.zeros(len(rows)), self.sizes[rows, 2])),
+            material[rows] if material is not None else np.zeros(len(rows), np.uint8),
+            rows.astype(np.int64),
+            color[rows] if color is not None else np.zeros((len(rows), 3), np.float32),
+        )
 
 
 @dataclass
