@@ -28,6 +28,16 @@ from bevtraj.sim.raster import Material, WorldRaster
 from bevtraj.sim.roads import Junction, RoadNetwork
 from bevtraj.typing import NDArrayF
 
+Range = tuple[float, float]
+"""A (min, max) pair."""
+
+
+def draw_size(
+    rng: np.random.Generator, length: Range, width: Range, height: Range
+) -> tuple[float, float, float]:
+    """A box's (length, width, height), each drawn uniformly from its range, in that order."""
+    return float(rng.uniform(*length)), float(rng.uniform(*width)), float(rng.uniform(*height))
+
 
 @dataclass
 class Boxes:
@@ -537,7 +547,7 @@ def _parked_rows(
         if not occupied or taken[i] or max(abs(x), abs(y)) > reach:
             continue
         _p, kind, ln, wd, ht = classes[int(rng.choice(len(classes), p=probs / probs.sum()))]
-        size = (float(rng.uniform(*ln)), float(rng.uniform(*wd)), float(rng.uniform(*ht)))
+        size = draw_size(rng, ln, wd, ht)
         h = float(wrap_angle(yaw))
         if placed.free(x, y, h, size[0], size[1], PARKED_GAP_M):
             mat = Material.VEHICLE if kind == AgentType.VEHICLE else Material.CYCLIST

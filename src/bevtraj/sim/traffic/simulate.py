@@ -38,7 +38,7 @@ from bevtraj.sim.parameters import (
     START_SPEED_FRACTION,
 )
 from bevtraj.sim.roads import Lane, RoadNetwork
-from bevtraj.sim.scenery import Closure, Scenery
+from bevtraj.sim.scenery import Closure, Scenery, draw_size
 from bevtraj.sim.traffic.junctions import build_signals, junction_conflicts
 from bevtraj.sim.traffic.pedestrians import Pedestrian, crowd, pedestrian_paths, step_pedestrians, walk_path
 from bevtraj.sim.traffic.recorder import TrackRecorder, Tracks
@@ -131,8 +131,7 @@ class _Fleet:
         """Row of the ego placed at ``s`` on ``lane``, or -1 when the spot is taken; its desired
         speed is ``EGO_SPEED`` scaled by the scene's ``speed_factor``."""
         rng = self.rng
-        (l0, l1), (w0, w1), (h0, h1) = EGO_SIZE_M
-        size = (float(rng.uniform(l0, l1)), float(rng.uniform(w0, w1)), float(rng.uniform(h0, h1)))
+        size = draw_size(rng, *EGO_SIZE_M)
         v_des = float(rng.uniform(*EGO_SPEED)) * speed_factor
         veh = self.place(AgentType.VEHICLE, lane, s, Driver(size, v_des, A_MAX_VEHICLE, B_COMF), ego=True)
         if veh is None:
@@ -214,11 +213,6 @@ def draw_speed_factor(rng: np.random.Generator, cfg: WorldConfig) -> float:
     return SPEED_CLASS_FACTORS[k]
 
 
-def _ped_size(rng: np.random.Generator) -> tuple[float, float, float]:
-    (l0, l1), (w0, w1), (h0, h1) = PED_SIZE_M
-    return float(rng.uniform(l0, l1)), float(rng.uniform(w0, w1)), float(rng.uniform(h0, h1))
-
-
 def simulate(net: RoadNetwork, scenery: Scenery, cfg: WorldConfig, rng: np.random.Generator) -> Tracks:
     """Run the traffic of one scene.
 
@@ -254,10 +248,8 @@ def simulate(net: RoadNetwork, scenery: Scenery, cfg: WorldConfig, rng: np.rando
     ego_row = _place_ego(fleet, arm_lanes, cfg, speed_factor)
     _place_traffic(fleet, arm_lanes, cfg, n_veh, n_cyc, speed_factor)
     peds: list[Pedestrian] = []
-    (l0, l1), (w0, w1), (h0, h1) = PED_SIZE_M
     for path, s_path, cross in pedestrian_paths(net, cfg, rng, n_ped):
-        size = (float(rng.uniform(l0, l1)), float(rng.uniform(w0, w1)), float(rng.uniform(h0, h1)))
-        row = recorder.new_row(AgentType.PEDESTRIAN, size)
+        row = recorder.new_row(AgentType.PEDESTRIAN, draw_size(rng, *PED_SIZE_M))
         peds.append(Pedestrian(row, path, s_path, float(rng.uniform(*PED_SPEED)), 0.0, cross))
     ego = fleet.vehicles[0]
     drive = ego.route.xy[: int(ego.v_des * T * DT / ROUTE_STEP) + 1]
@@ -265,10 +257,12 @@ def simulate(net: RoadNetwork, scenery: Scenery, cfg: WorldConfig, rng: np.rando
     for (path, s_path), speed in zip(extra.walks, extra.walk_speed, strict=True):
         # Crowd walkers never cross or wait: their whole walk is known now (one vector op each
         # instead of a Python step per walker and step).
-        row = recorder.new_row(AgentType.PEDESTRIAN, _ped_size(crowd_rng))
+        row = recorder.new_row(AgentType.PEDESTRIAN, draw_size(crowd_rng, *PED_SIZE_M))
         recorder.record_span(row, *walk_path(path, s_path, speed, T))
     for x, y, h in extra.standing:
-        recorder.hold(recorder.new_row(AgentType.PEDESTRIAN, _ped_size(crowd_rng)), (x, y), float(h))
+        recorder.hold(
+            recorder.new_row(AgentType.PEDESTRIAN, draw_size(crowd_rng, *PED_SIZE_M)), (x, y), float(h)
+        )
     cw_busy = np.zeros(len(net.crosswalks), dtype=bool)
     holders: dict[int, set[int]] = {c: set() for c in conflicts}
     entries = net.entry_lanes()

@@ -25,6 +25,7 @@ from bevtraj.sim.parameters import (
     VEHICLE_CLASSES,
 )
 from bevtraj.sim.roads import RoadNetwork
+from bevtraj.sim.scenery import draw_size
 from bevtraj.sim.traffic.junctions import NO_SIGNALS, Signals, grant_junctions, next_junction, ring_mergers
 from bevtraj.sim.traffic.routes import Route, RouteBank, route_points
 from bevtraj.typing import NDArrayB, NDArrayF
@@ -87,7 +88,7 @@ def draw_vehicle(rng: np.random.Generator, speed_factor: float) -> Driver:
     kinds = list(VEHICLE_CLASSES)
     k = kinds[int(rng.choice(len(kinds), p=[VEHICLE_CLASSES[n][0] for n in kinds]))]
     _p, ln, wd, ht, vd = VEHICLE_CLASSES[k]
-    size = (float(rng.uniform(*ln)), float(rng.uniform(*wd)), float(rng.uniform(*ht)))
+    size = draw_size(rng, ln, wd, ht)
     v_des = float(rng.uniform(*vd)) * speed_factor
     return Driver(size, v_des, float(rng.uniform(*DRIVER_A_MAX[k])), float(rng.uniform(*DRIVER_B_COMF)))
 
