@@ -11,9 +11,16 @@ import pytest
 import torch
 from torch import nn
 
+from bevtraj.conventions import DT, AgentFeature
 from bevtraj.data.schema import Batch
 from bevtraj.prediction import Prediction
-from bevtraj.train.diagnostics import loss_gradient_norms, mode_agreement, mode_entropy, sigma_statistics
+from bevtraj.train.diagnostics import (
+    goal_response,
+    loss_gradient_norms,
+    mode_agreement,
+    mode_entropy,
+    sigma_statistics,
+)
 
 from .standin import target_batch
 
@@ -175,3 +182,52 @@ def test_mode_entropy_bounds() -> None:
     p = torch.tensor([[0.5, 0.25, 0.25], [1.0, 0.0, 0.0]])
     want = (-(0.5 * math.log(0.5) + 2 * 0.25 * math.log(0.25)) + 0.0) / 2
     assert mode_entropy(p) == pytest.approx(want)
+
+
+# ---------- goal_response ----------
+
+
+def _goal_batch(seed: int = 0) -> tuple[Batch, torch.Tensor, torch.Tensor]:
+    """Targets with random end points and velocities; returns (batch, final (B, 2), cv_end (B, 2))."""
+    g = torch.Generator().manual_seed(seed)
+    b = 6
+    gt = torch.randn(b, T, 2, generator=g) * 5.0
+    batch = target_batch(gt, torch.ones(b, T, dtype=torch.bool))
+    vel = torch.randn(b, 2, generator=g) * 3.0
+    batch.agents_past[:, 0, -1, int(AgentFeature.VX)] = vel[:, 0]
+    batch.agents_past[:, 0, -1, int(AgentFeature.VY)] = vel[:, 1]
+    return batch, gt[:, -1], vel * (T * DT)
+
+
+def _goal_pred(goals: torch.Tensor | None) -> Prediction:
+    b = 6
+    return Prediction(trajs=torch.zeros(b, K, T, 5), probs=torch.full((b, K), 1.0 / K), goals=goals)
+
+
+def test_goal_response_is_zero_for_fixed_offsets_and_one_for_the_truth() -> None:
+    batch, final, cv_end = _goal_batch()
+    offsets = torch.tensor([[1.0, 0.0], [-4.0, 2.0], [0.0, 7.0]])
+    fixed = cv_end[:, None] + offsets[None]
+    assert goal_response(_goal_pred(fixed), batch) == pytest.approx(0.0, abs=1e-6)
+    truth = final[:, None].expand(-1, K, 2)
+    assert goal_response(_goal_pred(truth), batch) == pytest.approx(1.0, rel=1e-6)
+    half = cv_end[:, None] + 0.5 * (final - cv_end)[:, None] + offsets[None]
+    assert goal_response(_goal_pred(half), batch) == pytest.approx(0.5, rel=1e-6)
+
+
+def test_goal_response_matches_numpy_and_skips_targets_without_future() -> None:
+    batch, final, cv_end = _goal_batch(seed=3)
+    batch.agents_future_valid[4, 0] = False  # no future: left out of both spreads
+    goals = torch.randn(6, K, 2, generator=torch.Generator().manual_seed(5)) * 4.0
+    keep = [0, 1, 2, 3, 5]
+    off = (goals - cv_end[:, None]).numpy()[keep]
+    truth = (final - cv_end).numpy()[keep]
+    want = off.std(axis=0, ddof=1).mean() / truth.std(axis=0, ddof=1).mean()
+    assert goal_response(_goal_pred(goals), batch) == pytest.approx(float(want), rel=1e-5)
+
+
+def test_goal_response_nan_without_goals_or_with_one_target() -> None:
+    batch, final, _ = _goal_batch()
+    assert math.isnan(goal_response(_goal_pred(None), batch))
+    batch.agents_future_valid[1:, 0] = False
+    assert math.isnan(goal_response(_goal_pred(final[:, None].expand(-1, K, 2)), batch))

@@ -4,7 +4,10 @@
   backward per term, so the module computes it only every ``train.diagnostics_every_n_steps``);
 * :func:`mode_agreement`: how often the most probable mode, the best mode (least ADE + FDE of the
   means) and the likelihood-posterior winner (the paper loss's soft target) coincide;
-* :func:`sigma_statistics`: the spread the model claims for its best mode.
+* :func:`sigma_statistics`: the spread the model claims for its best mode;
+* :func:`goal_response`: how much the goal proposals move with the input, against how much the
+  ground truth does (near 0: the goals are fixed offsets from the constant-velocity end point,
+  the same for every target, which is what the tiny model learns first).
 """
 
 from __future__ import annotations
@@ -13,8 +16,10 @@ from collections.abc import Iterable, Mapping
 
 import torch
 
+from bevtraj.conventions import DT
 from bevtraj.data.schema import Batch
-from bevtraj.model.losses import best_mode, gaussian_nll
+from bevtraj.model.decoder.anchor import constant_velocity_end, current_velocity
+from bevtraj.model.losses import best_mode, final_position, gaussian_nll
 from bevtraj.prediction import Prediction
 
 SUMMARY_TERMS: frozenset[str] = frozenset({"total", "multi"})
@@ -100,10 +105,38 @@ def sigma_statistics(pred: Prediction, batch: Batch) -> dict[str, float]:
     }
 
 
+def goal_response(pred: Prediction, batch: Batch) -> float:
+    """Spread of the goals over the batch, relative to the spread of the true end points.
+
+    Both are taken as offsets from the target's constant-velocity end point: per mode k and axis,
+    the standard deviation over the targets of ``goal_k - cv_end``, averaged over modes and axes,
+    divided by the mean over axes of the standard deviation of ``final - cv_end``. 0 when every
+    target gets the same offsets; about 1 when the goals vary as much as the futures do.
+
+    Returns:
+        The ratio, or NaN without goals, with fewer than two targets that have a valid future, or
+        when the true offsets do not vary.
+    """
+    if pred.goals is None:
+        return float("nan")
+    gt = batch.agents_future[:, 0, :, :2]
+    final, has = final_position(gt, batch.agents_future_valid[:, 0])
+    if int(has.sum()) < 2:
+        return float("nan")
+    steps = gt.shape[1]
+    cv_end = constant_velocity_end(current_velocity(batch.agents_past[:, 0]), steps, DT)  # (B, 1, 2)
+    goals = (pred.goals.detach() - cv_end)[has]  # (M, K, 2)
+    truth = (final[:, None] - cv_end)[has, 0]  # (M, 2)
+    scale = float(truth.std(dim=0).mean())
+    if not scale > 0.0:
+        return float("nan")
+    return float(goals.std(dim=0).mean()) / scale
+
+
 def mode_entropy(probs: torch.Tensor) -> float:
     """Mean entropy (nats) of the mode distributions: log K when uniform, 0 when one-hot."""
     p = probs.detach().clamp(min=1e-12)
     return float(-(p * p.log()).sum(-1).mean())
 
 
-__all__ = ["loss_gradient_norms", "mode_agreement", "mode_entropy", "sigma_statistics"]
+__all__ = ["goal_response", "loss_gradient_norms", "mode_agreement", "mode_entropy", "sigma_statistics"]

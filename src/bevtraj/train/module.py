@@ -23,7 +23,13 @@ from bevtraj.data.schema import Batch
 from bevtraj.prediction import Prediction
 from bevtraj.train.bev_cache import FrozenBEVCache
 from bevtraj.train.checkpoint import CONFIG_KEY, FORMAT_KEY, FORMAT_VERSION
-from bevtraj.train.diagnostics import loss_gradient_norms, mode_agreement, mode_entropy, sigma_statistics
+from bevtraj.train.diagnostics import (
+    goal_response,
+    loss_gradient_norms,
+    mode_agreement,
+    mode_entropy,
+    sigma_statistics,
+)
 from bevtraj.train.schedule import OptimConfig, WarmupCosine
 from bevtraj.train.val_metrics import PaperMetrics
 
@@ -158,6 +164,7 @@ class BEVTrajModule(pl.LightningModule):
         b = batch.batch_size
         cheap = {**mode_agreement(pred, batch), **sigma_statistics(pred, batch)}
         cheap["mode_entropy"] = mode_entropy(pred.probs)
+        cheap["goal_response"] = goal_response(pred, batch)
         for name, value in cheap.items():
             if math.isfinite(value):
                 self.log(f"diag/{name}", value, batch_size=b)
