@@ -67,14 +67,16 @@ class Labels:
     keyframe: NDArrayB
 
 
-def _entry_exit(origin: NDArrayF, boxes: Boxes, box: NDArrayI, az: NDArrayF) -> tuple[NDArrayF, NDArrayF]:
-    """(P,) horizontal distances at which the ray of azimuth ``az`` enters and leaves box ``box``
-    (entry inf: it misses)."""
+def _entry_exit(
+    origin: NDArrayF, boxes: Boxes, box: NDArrayI, az: NDArrayF, col: NDArrayI
+) -> tuple[NDArrayF, NDArrayF]:
+    """(P,) horizontal distances at which the ray of azimuth ``az[col]`` enters and leaves box
+    ``box`` (entry inf: it misses). Trigonometry per box and per bin, then gathered per pair."""
     rel = origin - boxes.center[box]
-    c, s = np.cos(boxes.yaw[box]), np.sin(boxes.yaw[box])
+    c, s = np.cos(boxes.yaw)[box], np.sin(boxes.yaw)[box]
     lx, ly = c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]
     hx, hy = boxes.half[box, 0], boxes.half[box, 1]
-    t_in, t_out, _, _ = footprint_slab(lx, ly, c, s, np.cos(az), np.sin(az), hx, hy)
+    t_in, t_out, _, _ = footprint_slab(lx, ly, c, s, np.cos(az)[col], np.sin(az)[col], hx, hy)
     return np.where((t_out > t_in) & (t_in > 0), t_in, np.inf), t_out
 
 
@@ -105,8 +107,7 @@ def visible_boxes(origin: NDArrayF, boxes: Boxes, targets: NDArrayB, cfg: Sensor
     bins = round(360.0 / VIS_AZIMUTH_BIN_DEG)
     centres = (np.arange(bins) + 0.5) * (2 * np.pi / bins) - np.pi
     pb, pc = columns_for(base + ang.min(axis=1), base + ang.max(axis=1), centres, full_circle=True)
-    az = centres[pc]
-    t_in, t_out = _entry_exit(origin, sub, pb, az)
+    t_in, t_out = _entry_exit(origin, sub, pb, centres, pc)
     hit = np.isfinite(t_in)
     pb, pc, t_in, t_out = pb[hit], pc[hit], t_in[hit], t_out[hit]
     if not len(pb):
