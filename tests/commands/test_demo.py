@@ -6,6 +6,10 @@ import json
 from pathlib import Path
 
 from bevtraj.commands.demo import PretrainPlan, run_comparison
+from bevtraj.data.sources.base import make_source
+from bevtraj.eval.evaluate import evaluate
+from bevtraj.train.config import load_config
+from bevtraj.train.predictor import CheckpointPredictor
 
 TOY: tuple[str, ...] = (
     "data.options.num_scenes={train: 2, val: 1, test: 0}",
@@ -41,3 +45,11 @@ def test_demo_trains_every_model_for_its_steps_and_writes_the_report(tmp_path: P
     assert {"explain_window.png", "explain_worlds.png", "explain_channels.png"} <= names
     assert all(Path(p).stat().st_size > 10_000 for p in payload["plots"])
     assert (tmp_path / "learning_curves.png").is_file()
+    # The second lane scored the runs without sensors: the same numbers as scoring them here.
+    cfg = load_config("demo", [f"data.root={tmp_path / 'world'}", *TOY])
+    source = make_source(cfg.data.source, root=cfg.data.root, **dict(cfg.data.options))
+    mlp = CheckpointPredictor(tmp_path / "runs" / "mlp" / "checkpoints" / "last.ckpt")
+    here = evaluate(
+        mlp, source, cfg.data.val_split, protocols=("paper",), progress=False, max_agents=cfg.data.max_agents
+    )
+    assert {k: scores["MLP"][k] for k in here["protocols"]["paper"]} == here["protocols"]["paper"]

@@ -134,10 +134,7 @@ def run_comparison(
 
     from bevtraj.baselines import CTRV, ConstantVelocity
     from bevtraj.data.sources.base import make_source
-    from bevtraj.eval.evaluate import evaluate
-    from bevtraj.train.checkpoint import CheckpointError
     from bevtraj.train.config import load_config
-    from bevtraj.train.predictor import CheckpointPredictor
 
     # One thread per training run whatever the machine (the same seed gives the same numbers on
     # any machine); the runs without sensors train in a second process beside the sensor lane.
@@ -188,39 +185,32 @@ def run_comparison(
 
     without_sensors = [(k, v) for k, v in configs.items() if not v.uses_sensors]
     with_sensors = [(k, v) for k, v in configs.items() if v.uses_sensors]
+    job = ScoreJob(data.source, str(data.root), dict(data.options), data.val_split, data.max_agents)
     runs: dict[str, RunSummary] = {}
+    scores: dict[str, dict[str, float]] = {}
+    # The second lane also scores its runs and the two kinematic baselines in its slack, so the
+    # sensor lane's tail scores BEVTraj only (the same numbers: scoring is deterministic).
     with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
-        lane = pool.submit(train_runs, without_sensors) if parallel else None
+        lane = pool.submit(train_and_score, without_sensors, job) if parallel else None
         if lane is None:
-            runs.update(train_runs(without_sensors))
+            lane_runs, lane_scores = train_and_score(without_sensors, job, progress)
+            runs.update(lane_runs)
+            scores.update(lane_scores)
         seg = pretrain_sensor_encoder(cfg_bev, sensor_ckpt, pretrain, progress)
         clock.lap("sensor pre-training")
         runs.update(train_runs(with_sensors))
         if lane is not None:
-            runs.update(lane.result())
+            lane_runs, lane_scores = lane.result()
+            runs.update(lane_runs)
+            scores.update(lane_scores)
     runs = {label: runs[label] for label in configs}
     clock.lap("training (" + ", ".join(f"{k} {r.seconds:.0f} s" for k, r in runs.items()) + ")")
 
     predictors: dict[str, Any] = {"constant velocity": ConstantVelocity(), "CTRV": CTRV()}
-    for label, result in runs.items():
-        ckpt = result.last_checkpoint
-        if ckpt is None:
-            raise CheckpointError(f"training {label} wrote no checkpoint under {result.run_dir}")
-        predictors[label] = CheckpointPredictor(ckpt)
-    scores: dict[str, dict[str, float]] = {}
-    for label, predictor in predictors.items():
-        res = evaluate(
-            predictor,
-            source,
-            data.val_split,
-            protocols=("paper",),
-            batch_size=32,
-            progress=progress,
-            max_agents=data.max_agents,
-        )
-        scores[label] = res["protocols"]["paper"]
-        scores[label]["num_scored"] = res["num_scored"]
-    clock.lap("evaluation")
+    predictors.update(checkpoint_predictors(runs))
+    scores.update(job.score({k: v for k, v in predictors.items() if k not in scores}, progress))
+    scores = {label: scores[label] for label in predictors}
+    clock.lap("evaluation (BEVTraj; the other rows in the second lane)")
 
     curves = _learning_curves(runs, out, scores)
     pngs = _plots(predictors, source, data.val_split, out / "plots", plots, cfg_bev)
@@ -274,6 +264,62 @@ class RunSummary:
     last_checkpoint: Path | None
     global_step: int
     seconds: float
+
+
+@dataclass(frozen=True)
+class ScoreJob:
+    """Where and how the demo scores (picklable: the second lane scores its own runs)."""
+
+    source: str
+    root: str
+    options: dict[str, Any]
+    split: str
+    max_agents: int
+
+    def score(self, predictors: dict[str, Any], progress: bool = False) -> dict[str, dict[str, float]]:
+        """The paper's columns and the scored count of every predictor on the split."""
+        from bevtraj.data.sources.base import make_source
+        from bevtraj.eval.evaluate import evaluate
+
+        source = make_source(self.source, root=self.root, **self.options)
+        scores: dict[str, dict[str, float]] = {}
+        for label, predictor in predictors.items():
+            res = evaluate(
+                predictor,
+                source,
+                self.split,
+                protocols=("paper",),
+                batch_size=32,
+                progress=progress,
+                max_agents=self.max_agents,
+            )
+            scores[label] = {**res["protocols"]["paper"], "num_scored": res["num_scored"]}
+        return scores
+
+
+def checkpoint_predictors(runs: dict[str, RunSummary]) -> dict[str, Any]:
+    """Each run's last checkpoint as a predictor, in the runs' order."""
+    from bevtraj.train.checkpoint import CheckpointError
+    from bevtraj.train.predictor import CheckpointPredictor
+
+    out: dict[str, Any] = {}
+    for label, result in runs.items():
+        if result.last_checkpoint is None:
+            raise CheckpointError(f"training {label} wrote no checkpoint under {result.run_dir}")
+        out[label] = CheckpointPredictor(result.last_checkpoint)
+    return out
+
+
+def train_and_score(
+    items: Sequence[tuple[str, Any]], job: ScoreJob, progress: bool = False
+) -> tuple[dict[str, RunSummary], dict[str, dict[str, float]]]:
+    """Train the runs (:func:`train_runs`), then score them and the kinematic baselines."""
+    from bevtraj.baselines import CTRV, ConstantVelocity
+
+    runs = train_runs(items)
+    predictors: dict[str, Any] = {"constant velocity": ConstantVelocity(), "CTRV": CTRV()}
+    predictors.update(checkpoint_predictors(runs))
+    return runs, job.score(predictors, progress)
 
 
 def train_runs(items: Sequence[tuple[str, Any]]) -> dict[str, RunSummary]:
