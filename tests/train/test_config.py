@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+from dataclasses import asdict
 from pathlib import Path
 
 import pytest
@@ -35,6 +36,16 @@ def test_packaged_configs_load() -> None:
     assert mlp.data.options == demo.data.options and mlp.optim.schedule_steps == mlp.train.max_steps
     # bev_channels follows the sensor encoder
     assert tiny.model.bev_channels == tiny.sensor.out_channels
+
+
+def test_demo_long_is_the_demo_with_three_times_the_steps() -> None:
+    demo, long = asdict(load_config("demo")), asdict(load_config("demo_long"))
+    assert long["train"]["max_steps"] == long["optim"]["schedule_steps"] == 3 * demo["train"]["max_steps"]
+    for section in ("train", "optim"):
+        for key in ("max_steps", "schedule_steps"):
+            demo[section].pop(key, None)
+            long[section].pop(key, None)
+    assert long == demo  # model, loss, data, warm-up and everything else unchanged
 
 
 def test_overrides_and_types() -> None:
