@@ -208,7 +208,7 @@ def run_comparison(
 
     predictors: dict[str, Any] = {"constant velocity": ConstantVelocity(), "CTRV": CTRV()}
     predictors.update(checkpoint_predictors(runs))
-    scores.update(job.score({k: v for k, v in predictors.items() if k not in scores}, progress))
+    scores.update(job.score({k: v for k, v in predictors.items() if k not in scores}, progress, source))
     scores = {label: scores[label] for label in predictors}
     clock.lap("evaluation (BEVTraj; the other rows in the second lane)")
 
@@ -276,12 +276,16 @@ class ScoreJob:
     split: str
     max_agents: int
 
-    def score(self, predictors: dict[str, Any], progress: bool = False) -> dict[str, dict[str, float]]:
-        """The paper's columns and the scored count of every predictor on the split."""
+    def score(
+        self, predictors: dict[str, Any], progress: bool = False, source: Any = None
+    ) -> dict[str, dict[str, float]]:
+        """The paper's columns and the scored count of every predictor on the split; ``source`` is
+        the world already open in this process (None: open it here)."""
         from bevtraj.data.sources.base import make_source
         from bevtraj.eval.evaluate import evaluate
 
-        source = make_source(self.source, root=self.root, **self.options)
+        if source is None:
+            source = make_source(self.source, root=self.root, **self.options)
         scores: dict[str, dict[str, float]] = {}
         for label, predictor in predictors.items():
             res = evaluate(
