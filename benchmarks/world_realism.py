@@ -127,7 +127,8 @@ def _mean(values: Iterable[float]) -> float:
 def track_statistics(grids: list[st.TrackGrid]) -> dict[str, float]:
     """Every track row (see ``ROWS``) over the grids of several scenes.
 
-    Vehicle statistics exclude the ego (an annotated agent is what a model predicts); the windows
+    Vehicle statistics exclude the ego (an annotated agent is what a model predicts) and, per track,
+    the agents the annotators never saw (valid at no measured column); the windows
     are vehicles within 50 m of the ego whose track moves (path > 6 m), at every column with a
     velocity and a full 6 s future.
     """
@@ -158,7 +159,7 @@ def track_statistics(grids: list[st.TrackGrid]) -> dict[str, float]:
         near = st.near_ego(g)
         veh = st.type_rows(g, V)
         path = st.path_lengths(g)
-        acc["path"].append(path[veh])
+        acc["path"].append(path[veh & st.annotated(g)])  # a track is an annotated agent
         parked = veh & (path <= st.NEVER_MOVING_PATH_M)
         standing = k.speed_ok & (k.speed < st.MOVING_SPEED)
         acc["standing"].append(st.counts_per_frame(g, near & veh[:, None] & standing))

@@ -121,6 +121,18 @@ def test_near_ego_counts_per_frame() -> None:
     assert st.type_rows(grid, V, include_ego=True)[0]
 
 
+def test_annotated_leaves_out_agents_valid_nowhere() -> None:
+    xs = [[0.0, 1.0], [5.0, 5.0], [9.0, 9.0]]
+    grid = st.track_grid(make_scene(xs, [0.0, 1.0], valid=[[True, True], [False, False], [False, True]]))
+    assert st.annotated(grid).tolist() == [True, False, True]
+    # Thinned to 2 columns of 4, an agent valid only between them is no track either.
+    grid = st.track_grid(
+        make_scene([[0.0] * 4, [1.0] * 4], [0.0, 1.0, 2.0, 3.0], valid=[[True] * 4, [False, True, False, False]]),
+        stride=2,
+    )
+    assert st.annotated(grid).tolist() == [True, False]
+
+
 def test_counts_skip_frames_without_the_ego() -> None:
     grid = st.track_grid(
         make_scene([[0.0, 0.0], [1.0, 1.0]], [0.0, 1.0], valid=[[True, False], [True, True]])

@@ -427,6 +427,12 @@ def type_rows(grid: TrackGrid, agent_type: AgentType, include_ego: bool = False)
     return np.asarray(rows)
 
 
+def annotated(grid: TrackGrid) -> NDArray:
+    """(A,) bool: agents valid at one column at least (a dataset's tracks; the world also keeps
+    agents its annotators never saw, valid nowhere)."""
+    return np.asarray(grid.valid.any(axis=1))
+
+
 def percentile(values: NDArray, q: float) -> float:
     """``np.percentile`` (linear) that gives NaN for no values."""
     v = np.asarray(values, dtype=np.float64).reshape(-1)
