@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from bevtraj.commands.demo import PretrainPlan, run_comparison
+from bevtraj.commands.demo import PictureJob, PretrainPlan, RunSummary, ScoreJob, run_comparison
 from bevtraj.data.sources.base import make_source
 from bevtraj.eval.evaluate import evaluate
 from bevtraj.train.config import load_config
@@ -53,3 +53,11 @@ def test_demo_trains_every_model_for_its_steps_and_writes_the_report(tmp_path: P
         mlp, source, cfg.data.val_split, protocols=("paper",), progress=False, max_agents=cfg.data.max_agents
     )
     assert {k: scores["MLP"][k] for k in here["protocols"]["paper"]} == here["protocols"]["paper"]
+    # The second process drew the pictures; drawing them here (the one-core path) gives the same set.
+    trained = (("MLP", "mlp", 3), ("HD map (50 m)", "hdmap", 3), ("BEVTraj", "bevtraj", 2))
+    folders = {label: (tmp_path / "runs" / name, steps) for label, name, steps in trained}
+    runs = {k: RunSummary(d, d / "checkpoints" / "last.ckpt", n, 0.0) for k, (d, n) in folders.items()}
+    d = cfg.data
+    job = ScoreJob(d.source, str(d.root), dict(d.options), d.val_split, d.max_agents)
+    again = PictureJob(job, tmp_path / "again", 2, cfg.model.bev_range_m).draw(runs, source)
+    assert {Path(p).name for p in again} == names

@@ -126,10 +126,8 @@ def test_annotated_leaves_out_agents_valid_nowhere() -> None:
     grid = st.track_grid(make_scene(xs, [0.0, 1.0], valid=[[True, True], [False, False], [False, True]]))
     assert st.annotated(grid).tolist() == [True, False, True]
     # Thinned to 2 columns of 4, an agent valid only between them is no track either.
-    grid = st.track_grid(
-        make_scene([[0.0] * 4, [1.0] * 4], [0.0, 1.0, 2.0, 3.0], valid=[[True] * 4, [False, True, False, False]]),
-        stride=2,
-    )
+    valid = [[True] * 4, [False, True, False, False]]
+    grid = st.track_grid(make_scene([[0.0] * 4, [1.0] * 4], [0.0, 1.0, 2.0, 3.0], valid=valid), stride=2)
     assert st.annotated(grid).tolist() == [True, False]
 
 

@@ -189,7 +189,9 @@ def run_comparison(
     runs: dict[str, RunSummary] = {}
     scores: dict[str, dict[str, float]] = {}
     # The second lane also scores its runs and the two kinematic baselines in its slack, so the
-    # sensor lane's tail scores BEVTraj only (the same numbers: scoring is deterministic).
+    # sensor lane's tail scores BEVTraj only (the same numbers: scoring is deterministic), while the
+    # second process, idle by then, draws the pictures.
+    pictures = PictureJob(job, out / "plots", plots, cfg_bev.model.bev_range_m)
     with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
         lane = pool.submit(train_and_score, without_sensors, job) if parallel else None
         if lane is None:
@@ -203,24 +205,18 @@ def run_comparison(
             lane_runs, lane_scores = lane.result()
             runs.update(lane_runs)
             scores.update(lane_scores)
-    runs = {label: runs[label] for label in configs}
-    clock.lap("training (" + ", ".join(f"{k} {r.seconds:.0f} s" for k, r in runs.items()) + ")")
+        runs = {label: runs[label] for label in configs}
+        clock.lap("training (" + ", ".join(f"{k} {r.seconds:.0f} s" for k, r in runs.items()) + ")")
+        drawn = pool.submit(pictures.draw, runs) if parallel else None
 
-    predictors: dict[str, Any] = {"constant velocity": ConstantVelocity(), "CTRV": CTRV()}
-    predictors.update(checkpoint_predictors(runs))
-    scores.update(job.score({k: v for k, v in predictors.items() if k not in scores}, progress, source))
-    scores = {label: scores[label] for label in predictors}
-    clock.lap("evaluation (BEVTraj; the other rows in the second lane)")
+        predictors: dict[str, Any] = {"constant velocity": ConstantVelocity(), "CTRV": CTRV()}
+        predictors.update(checkpoint_predictors(runs))
+        scores.update(job.score({k: v for k, v in predictors.items() if k not in scores}, progress, source))
+        scores = {label: scores[label] for label in predictors}
+        clock.lap("evaluation (BEVTraj; the other rows in the second lane)")
 
-    curves = _learning_curves(runs, out, scores)
-    pngs = _plots(predictors, source, data.val_split, out / "plots", plots, cfg_bev)
-    if plots > 0:  # the pictures that explain the method, on the first val scene
-        from bevtraj.viz.explain import explain_scene
-
-        scene = source.load_scene(source.scene_names(data.val_split)[0])
-        steps = runs["BEVTraj"].global_step
-        label = f"tiny BEVTraj after {steps} steps"
-        pngs += explain_scene(predictors["BEVTraj"], scene, out / "plots", label, prefix="explain")
+        curves = _learning_curves(runs, out, scores)
+        pngs = drawn.result() if drawn is not None else pictures.draw(runs, source)
     clock.lap("plots")
 
     budgets = {
@@ -299,6 +295,33 @@ class ScoreJob:
             )
             scores[label] = {**res["protocols"]["paper"], "num_scored": res["num_scored"]}
         return scores
+
+
+@dataclass(frozen=True)
+class PictureJob:
+    """The demo's pictures (picklable: the second process draws them while BEVTraj is scored)."""
+
+    world: ScoreJob
+    folder: Path
+    count: int
+    range_m: float
+
+    def draw(self, runs: dict[str, RunSummary], source: Any = None) -> list[Path]:
+        """Every learned model side by side on ``count`` val windows, then the pictures that explain
+        the method on the first val scene; ``source`` is the world already open (None: open it)."""
+        from bevtraj.data.sources.base import make_source
+        from bevtraj.viz.explain import explain_scene
+
+        if self.count <= 0:
+            return []
+        w = self.world
+        if source is None:
+            source = make_source(w.source, root=w.root, **w.options)
+        predictors = checkpoint_predictors(runs)
+        pngs = _plots(predictors, source, w.split, self.folder, self.count, w.max_agents, self.range_m)
+        scene = source.load_scene(source.scene_names(w.split)[0])
+        label = f"tiny BEVTraj after {runs['BEVTraj'].global_step} steps"
+        return pngs + explain_scene(predictors["BEVTraj"], scene, self.folder, label, prefix="explain")
 
 
 def checkpoint_predictors(runs: dict[str, RunSummary]) -> dict[str, Any]:
@@ -433,7 +456,13 @@ def _learning_curves(
 
 
 def _plots(
-    predictors: dict[str, Any], source: Any, split: str, folder: Path, count: int, cfg: Any
+    predictors: dict[str, Any],
+    source: Any,
+    split: str,
+    folder: Path,
+    count: int,
+    max_agents: int,
+    range_m: float,
 ) -> list[Path]:
     """PNGs of the val windows spread over the split: every learned model side by side."""
     import numpy as np
@@ -447,9 +476,9 @@ def _plots(
     # The HD-map baseline reads vector-map crops: the pictured windows carry them when it is drawn.
     maps = [p.vector_map for p in predictors.values() if getattr(p, "vector_map", None) is not None]
     ds = WindowDataset(
-        source, split, sensors=True, max_agents=cfg.data.max_agents, vector_map=maps[0] if maps else None
+        source, split, sensors=True, max_agents=max_agents, vector_map=maps[0] if maps else None
     )
     picks = np.unique(np.linspace(0, len(ds) - 1, count).round().astype(int)).tolist()
     batch = collate_samples([ds[i] for i in picks])
     preds = {name: p.predict(batch) for name, p in predictors.items() if hasattr(p, "config")}
-    return plot_many(batch, preds, folder, list(range(len(picks))), range_m=cfg.model.bev_range_m)
+    return plot_many(batch, preds, folder, list(range(len(picks))), range_m=range_m)
