@@ -11,7 +11,9 @@ nuScenes annotates at 2 Hz (ScenarioNet's 10 Hz steps between keyframes are line
 so every track statistic is measured on 2 Hz columns for both: nuScenes' keyframes and every 5th step
 of the world, with derivatives as backward differences on the columns' time stamps
 (:mod:`bevtraj.data.statistics`). The ``sim @ 10 Hz`` column repeats the world's values on all its
-steps (what a 10 Hz derivative of the same tracks gives). The gap is (sim - real) / real, or
+steps (what a 10 Hz derivative of the same tracks gives); the "1 Hz" rows take the acceleration
+statistics on every 2nd column of both (differences over 1 s, where nuScenes' box annotation noise
+weighs half as much as over 0.5 s). The gap is (sim - real) / real, or
 sim - real in percentage points (pp) for shares.
 
     python benchmarks/world_realism.py --scenes 24 [--preset demo] [--workers 2] [--out DIR] [--json FILE]
@@ -70,6 +72,8 @@ ROWS: tuple[Row, ...] = (
     Row("speed_p99", "moving-vehicle speed p99", "2 Hz", unit="m/s"),
     Row("accel_p99", "longitudinal acceleration p99", "2 Hz", unit="m/s²"),
     Row("brake_p99", "braking (deceleration) p99", "2 Hz", unit="m/s²"),
+    Row("accel_p99_1hz", "longitudinal acceleration p99", "1 Hz", unit="m/s²"),
+    Row("brake_p99_1hz", "braking (deceleration) p99", "1 Hz", unit="m/s²"),
     Row("future_standing", "6 s futures standing throughout", "2 Hz windows", "share"),
     Row("future_start", "6 s futures accelerating from a stop", "2 Hz windows", "share"),
     Row("curv_p50", "median |curvature| at speed > 2 m/s", "2 Hz", unit="1/m", digits=5),
@@ -91,6 +95,7 @@ ROWS: tuple[Row, ...] = (
     Row("ped_speed_p90", "pedestrian speed p90 (all steps)", "2 Hz", unit="m/s"),
     Row("accel_abs_p50", "|longitudinal acceleration| p50", "2 Hz", unit="m/s²"),
     Row("accel_abs_p90", "|longitudinal acceleration| p90", "2 Hz", unit="m/s²"),
+    Row("accel_abs_p90_1hz", "|longitudinal acceleration| p90", "1 Hz", unit="m/s²"),
     Row("jerk_p50", "|jerk| p50", "2 Hz", unit="m/s³"),
     Row("jerk_p90", "|jerk| p90", "2 Hz", unit="m/s³"),
     Row("jerk_p99", "|jerk| p99", "2 Hz", unit="m/s³"),
@@ -117,6 +122,15 @@ ROWS: tuple[Row, ...] = (
     Row("tracks_vehicle", "vehicle tracks measured (count)", "per track", digits=0),
 )
 SHARE_KEYS = {r.key for r in ROWS if r.kind == "share"}
+ONE_HZ_KEYS: tuple[str, ...] = ("accel_p99", "brake_p99", "accel_abs_p90")
+"""Statistics also taken on 1 Hz columns (every 2nd keyframe): a difference over 1 s halves the
+annotation noise that nuScenes' 0.5 s differences amplify (the acceleration tails are mostly that)."""
+
+
+def with_one_hz(two_hz: dict[str, float], grids_1hz: list[st.TrackGrid]) -> dict[str, float]:
+    """``two_hz`` plus the ``ONE_HZ_KEYS`` of the 1 Hz grids, as ``<key>_1hz``."""
+    one = track_statistics(grids_1hz)
+    return two_hz | {f"{k}_1hz": one[k] for k in ONE_HZ_KEYS}
 
 
 def _mean(values: Iterable[float]) -> float:
@@ -271,7 +285,7 @@ def load_real_keyframe(folder: Path) -> tuple[SensorFrame, tuple[float, float]]:
 def sim_statistics(
     scenes: int, workers: int, out: Path, preset: str = "demo"
 ) -> tuple[dict[str, float], dict[str, float], dict[str, float | str], float]:
-    """(2 Hz track stats, 10 Hz track stats, sensor stats, generation seconds) of the world."""
+    """(2 Hz track stats with the 1 Hz rows, 10 Hz track stats, sensor stats, generation seconds)."""
     src = make_source(
         "sim",
         root=out,
@@ -283,22 +297,27 @@ def sim_statistics(
     t0 = time.perf_counter()
     src.prepare("train")
     gen_s = time.perf_counter() - t0
-    g2, g10, frames = [], [], []
+    g1, g2, g10, frames = [], [], [], []
     for name in src.scene_names("train"):
         scene = src.load_scene(name)
         # A world with 2 Hz keyframe labels (``keyframe_labels``) is measured on its keyframes.
-        g2.append(st.track_grid(scene, stride=KEYFRAME_STRIDE if np.all(scene.keyframe) else 1))
+        stride = KEYFRAME_STRIDE if np.all(scene.keyframe) else 1
+        g1.append(st.track_grid(scene, stride=2 * stride))
+        g2.append(st.track_grid(scene, stride=stride))
         g10.append(st.track_grid(scene, stride=1))
         frames += [(scene.sensors[t], "night" not in scene.tags) for t in sorted(scene.sensors)]
     sensor_xy = (float(LIDAR_MOUNT[0]), float(LIDAR_MOUNT[1]))
-    return track_statistics(g2), track_statistics(g10), sensor_statistics(frames, sensor_xy), gen_s
+    tracks = with_one_hz(track_statistics(g2), g1)
+    return tracks, track_statistics(g10), sensor_statistics(frames, sensor_xy), gen_s
 
 
 def real_statistics(real: Path) -> tuple[dict[str, float], dict[str, float | str], int]:
     """(track stats on nuScenes-mini keyframes, sensor stats of the demo keyframe, scene count)."""
     src = make_source("scenarionet", root=real / "scenarionet_nuscenes_mini")
     scenes: list[Scene] = [src.load_scene(n) for n in src.scene_names("all")]
-    tracks = track_statistics([st.track_grid(s) for s in scenes])
+    tracks = with_one_hz(
+        track_statistics([st.track_grid(s) for s in scenes]), [st.track_grid(s, stride=2) for s in scenes]
+    )
     frame, sensor_xy = load_real_keyframe(real / "mmdet3d_nuscenes_demo" / "demo" / "data" / "nuscenes")
     return tracks, sensor_statistics([(frame, True)], sensor_xy), len(scenes)
 
