@@ -123,7 +123,9 @@ class WorldConfig:
         lane_width_m: Lane width.
         curve_radius_m: (min, max) radius of curved road sections (centreline).
         p_curve: Share of the road pieces beyond a junction approach that are curves of
-            ``curve_radius_m``; the others are straights or gentle bends of ``bend_radius_m``.
+            ``curve_radius_m``; the others are straights or gentle bends of ``bend_radius_m``
+            (0.10 since ``sim-5``: at 0.25, 20 % of the moving vehicles' steps were on such curves
+            and 53-57 % of the steps near-straight, against nuScenes-mini's 66 %; now 66 %).
         bend_radius_m: (min, max) radius of the gentle bends of the straight pieces (at least
             ``curve_radius_m`` min).
         p_straight_bend: Share of the straight pieces that bend gently (the others are exactly straight).
@@ -173,7 +175,7 @@ class WorldConfig:
     lanes_per_direction: tuple[int, int] = (1, 2)
     lane_width_m: float = 3.5
     curve_radius_m: tuple[float, float] = (25.0, 150.0)
-    p_curve: float = 0.25
+    p_curve: float = 0.10
     bend_radius_m: tuple[float, float] = (600.0, 3000.0)
     p_straight_bend: float = 0.5
     p_stop_sign: float = 0.1
@@ -440,7 +442,7 @@ point count of a real nuScenes sweep (0.2 deg would give 1.8 times as many point
 PARKING_WIDTH_M = 2.4
 """Asphalt strip between the outer lane and the curb (parked cars stand there)."""
 
-GENERATOR_VERSION = "sim-4"
+GENERATOR_VERSION = "sim-5"
 """Bumped whenever generation changes, so stale caches are never reused."""
 
 

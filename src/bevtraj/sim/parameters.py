@@ -26,8 +26,10 @@ HEADWAY = 1.3
 DRIVER_A_MAX = {"car": (1.5, 3.5), "van": (1.3, 2.8), "truck": (0.8, 1.5)}
 """IDM maximum acceleration range (m/s^2) of a driver, per vehicle class (drawn uniformly: from a
 laden truck to a brisk car; a mid-size car does 0-50 km/h in about 5-8 s)."""
-DRIVER_B_COMF = (1.5, 3.5)
-"""IDM comfortable braking range (m/s^2) of a driver (calm to brisk; emergency braking is ``A_MIN``)."""
+DRIVER_B_COMF = (2.0, 4.5)
+"""IDM comfortable braking range (m/s^2) of a driver (calm to brisk; emergency braking is ``A_MIN``).
+``sim-5`` raised it from 1.5-3.5: the braking p99 over 1 s differences was 2.2 m/s^2 against
+nuScenes-mini's 3.2 (``benchmarks/world_realism.py``, 48 demo scenes), now 2.5."""
 SPEED_WANDER = 0.1
 """Standard deviation of a driver's slowly wandering desired-speed factor (humans do not hold a
 constant speed); clipped to ``1 +- 2.5`` of it, and never above 1 for the ego (its route is sized
@@ -137,9 +139,12 @@ VIS_MIN_RETURNS = 2
 box (nuScenes annotated boxes with LiDAR points; the ideal caster has no dropout or weak returns, so
 two rather than one). With ``VIS_GAP_STEPS`` tuned on 12 demo scenes of the populated world
 (``sim-4``: parked rows, crowds, road works) to nuScenes-mini's full 2 s pasts, full 6 s futures,
-track completeness and whole-log tracks; retune when the world's agents change."""
-VIS_GAP_STEPS = 20
-"""Annotators keep a track through an occlusion of at most this many 10 Hz steps (2 s)."""
+track completeness and whole-log tracks (the gap retuned for ``sim-5``); retune when the world's
+agents change."""
+VIS_GAP_STEPS = 30
+"""Annotators keep a track through an occlusion of at most this many 10 Hz steps (3 s; ``sim-5``,
+from 2 s: on 48 demo scenes of the straighter roads the full 6 s futures near the ego were 60 %
+against nuScenes-mini's 65 %, now 62 %, with full 2 s pasts 90 % against 89 %)."""
 
 # Pedestrians.
 PED_SIZE_M = ((0.5, 0.7), (0.5, 0.7), (1.55, 1.9))
