@@ -133,7 +133,7 @@ def run_comparison(
     import torch
 
     from bevtraj.baselines import CTRV, ConstantVelocity
-    from bevtraj.data.sources.base import make_source
+    from bevtraj.data.sources.base import make_source, source_options
     from bevtraj.train.config import load_config
 
     # One thread per training run whatever the machine (the same seed gives the same numbers on
@@ -176,7 +176,10 @@ def run_comparison(
     clock = _Clock()
 
     data = cfg_bev.data
-    source = make_source(data.source, root=data.root, **dict(data.options))
+    options = dict(data.options)
+    if "progress" in source_options(data.source):  # --no-progress also hides the world generation's bar
+        options.setdefault("progress", progress)
+    source = make_source(data.source, root=data.root, **options)
     for split in (data.train_split, data.val_split):
         ensure = getattr(source, "ensure", None)
         if ensure is not None:

@@ -97,6 +97,23 @@ def source_names() -> tuple[str, ...]:
     return tuple(_REGISTRY)
 
 
+def _factory(name: str) -> Callable[..., Source]:
+    if name not in _REGISTRY:
+        raise DataError(f"unknown source {name!r}; known sources: {', '.join(_REGISTRY)}")
+    if name not in _CLASSES:
+        importlib.import_module(_REGISTRY[name])
+    return _CLASSES[name]
+
+
+def source_options(name: str) -> tuple[str, ...]:
+    """The options (constructor keywords besides ``root``) that source ``name`` takes.
+
+    Raises:
+        DataError: An unknown source.
+    """
+    return tuple(p for p in inspect.signature(_factory(name)).parameters if p != "root")
+
+
 def make_source(name: str, /, root: str | Path | None = None, **options: Any) -> Source:
     """Build the adapter ``name`` (its module is imported on demand, so devkits stay optional).
 
@@ -104,13 +121,9 @@ def make_source(name: str, /, root: str | Path | None = None, **options: Any) ->
         DataError: An unknown source, an option the source does not have, a missing root for a
             source that needs one, or (from the constructor) a bad option value.
     """
-    if name not in _REGISTRY:
-        raise DataError(f"unknown source {name!r}; known sources: {', '.join(_REGISTRY)}")
-    if name not in _CLASSES:
-        importlib.import_module(_REGISTRY[name])
-    factory: Callable[..., Source] = _CLASSES[name]
+    factory = _factory(name)
     parameters = inspect.signature(factory).parameters
-    known = [p for p in parameters if p != "root"]
+    known = source_options(name)
     unknown = sorted(set(options) - set(known))
     if unknown:
         raise DataError(

@@ -9,7 +9,7 @@ import pytest
 
 from bevtraj.conventions import FUTURE_STEPS, PAST_STEPS, AgentType
 from bevtraj.data.schema import DataError
-from bevtraj.data.sources.base import make_source
+from bevtraj.data.sources.base import make_source, source_options
 from bevtraj.data.sources.sim.scene import sensor_frame
 from bevtraj.lru import LRUCache
 from bevtraj.sim.world import build_world
@@ -108,3 +108,12 @@ def test_decoded_frames_are_shared_by_loads_bounded_and_fresh_after_a_rewrite(
     rewritten = source.load_scene("sim-train-00000")
     rewritten.sensors[steps[0]]
     assert len(reads) == 4  # a new file version is never served from the old decode
+
+
+def test_source_options_are_what_make_source_accepts(tmp_path) -> None:
+    options = source_options("sim")
+    assert "progress" in options and "workers" in options and "root" not in options
+    with pytest.raises(DataError, match="unknown source"):
+        source_options("bogus")
+    with pytest.raises(DataError, match=r"has no option 'colour'; its options: " + ", ".join(options)):
+        make_source("sim", root=tmp_path, colour=1)
