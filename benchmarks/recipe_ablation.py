@@ -49,6 +49,7 @@ ROWS: dict[str, tuple[str, ...]] = {
     "paper losses": ("loss=paper",),
     "+ winner-takes-all loss": ("loss=wta",),
     "+ no BEV reduction": ("model.bev_reduction=none",),
+    "+ learned goal center": ("model.decoder.goal_center=learned",),
 }
 """Row label -> overrides on top of the demo config with the label-raster BEV."""
 

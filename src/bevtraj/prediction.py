@@ -66,6 +66,7 @@ class PredictionAux:
             (B, K, T, 5) trajectories; the last is ``Prediction.trajs``.
         layer_logits: Per stage (B, K) mode logits.
         goal_fde: (B, K) predicted final displacement error of each SGCP goal, or None.
+        goal_center: (B, 2) the learned center the goals are offsets from (target frame), or None.
         dense_future: (B, N, T, 4) target-frame x, y, vx, vy of every agent (the dense
             prediction head), or None.
         references: (B, K, 2) ITP reference points (goals or anchors), target frame, or None.
@@ -77,6 +78,7 @@ class PredictionAux:
     layer_trajs: list[torch.Tensor] | None = None
     layer_logits: list[torch.Tensor] | None = None
     goal_fde: torch.Tensor | None = None
+    goal_center: torch.Tensor | None = None
     dense_future: torch.Tensor | None = None
     references: torch.Tensor | None = None
     sgcp_token_positions: torch.Tensor | None = None
@@ -89,6 +91,7 @@ class PredictionAux:
             layer_trajs=None if self.layer_trajs is None else _map_list(fn, self.layer_trajs),
             layer_logits=None if self.layer_logits is None else _map_list(fn, self.layer_logits),
             goal_fde=_map_opt(fn, self.goal_fde),
+            goal_center=_map_opt(fn, self.goal_center),
             dense_future=_map_opt(fn, self.dense_future),
             references=_map_opt(fn, self.references),
             sgcp_token_positions=_map_opt(fn, self.sgcp_token_positions),

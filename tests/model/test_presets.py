@@ -19,6 +19,7 @@ def test_the_paper_preset_is_the_papers_sizes_and_the_dataclass_defaults() -> No
     assert (paper.encoder.bda.num_queries, paper.encoder.bda.num_layers) == (256, 3)
     assert (paper.decoder.sgcp_bda.num_queries, paper.decoder.num_refine_layers) == (256, 5)
     assert (paper.decoder.anchor, paper.decoder.cumulative, paper.normalize) == ("none", False, False)
+    assert paper.decoder.goal_center == "cv"
     assert paper.loss.recipe == "paper" and paper.loss.mode_target == "posterior"
     # The dataclass defaults are the same values, so a config without a preset means the paper.
     assert paper == resolve(ModelConfig())

@@ -142,6 +142,7 @@ class BEVTraj(nn.Module):
             layer_trajs=out.trajs,
             layer_logits=out.logits,
             goal_fde=out.goal_fde,
+            goal_center=out.center,
             dense_future=ctx.dense_future,
             references=out.references,
             sgcp_token_positions=None if sgcp is None else sgcp.token_positions,

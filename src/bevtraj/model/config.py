@@ -30,6 +30,10 @@ one):
   * ``decoder.anchor``: ``"none"`` (paper: ITP means are absolute) or ``"goal"``: goals are offsets
     from the constant-velocity end point and ITP builds each mode on the constant-acceleration path
     that starts at the target's velocity and reaches that mode's goal (a residual on top).
+  * ``decoder.goal_center``: with ``anchor="goal"``, what the goals (or, SGCP off, the anchors) are
+    offsets from: ``"cv"``, the constant-velocity end point, or ``"learned"``, an end point regressed
+    from the target's history and scene feature and trained on every sample
+    (:class:`~bevtraj.model.decoder.anchor.LearnedCenter`, ``loss.center_weight``).
   * ``decoder.cumulative``: ITP's per-step outputs are displacements summed over time.
   * ``decoder.steps_per_token``: ITP / ITR tokens stand for this many steps (paper: 1).
   * ``loss``: see :class:`LossConfig` (``recipe``, ``shared_winner``, ``goal_loss``).
@@ -74,6 +78,7 @@ class DecoderConfig:
         rho_max: Bound of |rho|.
         anchor_init_m: SGCP off only: the learnable per-mode anchors start uniform in this radius.
         anchor: ``"none"`` or ``"goal"`` (see the module docstring).
+        goal_center: ``"cv"`` or ``"learned"`` (see the module docstring; needs ``anchor="goal"``).
         cumulative: ITP per-step outputs are displacements summed over time.
         steps_per_token: Future steps each ITP / ITR token stands for (paper: 1, a token per step;
             5 = 2 Hz tokens, 5x fewer decoder tokens; every step is still predicted).
@@ -97,12 +102,14 @@ class DecoderConfig:
     rho_max: float = 0.9
     anchor_init_m: float = 20.0
     anchor: str = "none"
+    goal_center: str = "cv"
     cumulative: bool = False
     steps_per_token: int = 1
     bev_attention: str = "deformable"
 
 
 ANCHORS: tuple[str, ...] = ("none", "goal")
+GOAL_CENTERS: tuple[str, ...] = ("cv", "learned")
 LOSS_RECIPES: tuple[str, ...] = ("paper", "wta")
 GOAL_LOSSES: tuple[str, ...] = ("squared", "smooth_l1")
 MODE_TARGETS: tuple[str, ...] = ("posterior", "best")
@@ -126,6 +133,8 @@ class LossConfig:
         mode_target: paper recipe: the mode probabilities are trained toward the likelihood
             ``"posterior"`` (paper, KL) or toward the ``"best"`` mode (least ADE + FDE, cross-entropy).
         goal_weight, disp_weight, dense_weight: Goal, displacement and dense-future weights.
+        center_weight: ``decoder.goal_center="learned"``: weight of the learned center's error
+            (SmoothL1 against the final GT position, whatever ``goal_loss`` is; every valid sample).
         multi_weight, nll_weight, kl_weight, entropy_weight, aux_weight: paper recipe.
         reg_weight, sigma_weight, cls_weight: wta recipe (means, sigmas, mode logits).
         smooth_l1_beta: SmoothL1 transition (metres) of the displacement, goal and wta terms.
@@ -136,6 +145,7 @@ class LossConfig:
     goal_loss: str = "squared"
     mode_target: str = "posterior"
     goal_weight: float = 15.0
+    center_weight: float = 15.0
     disp_weight: float = 5.0
     dense_weight: float = 1.0
     multi_weight: float = 1.0
@@ -239,6 +249,7 @@ def validate_config(cfg: ModelConfig) -> None:
         )
     choices = (
         ("decoder.anchor", cfg.decoder.anchor, ANCHORS),
+        ("decoder.goal_center", cfg.decoder.goal_center, GOAL_CENTERS),
         ("bev_reduction", cfg.bev_reduction, BEV_REDUCTIONS),
         ("loss.recipe", cfg.loss.recipe, LOSS_RECIPES),
         ("loss.goal_loss", cfg.loss.goal_loss, GOAL_LOSSES),
@@ -248,6 +259,12 @@ def validate_config(cfg: ModelConfig) -> None:
     for name, value, allowed in choices:
         if value not in allowed:
             raise ValueError(f"ModelConfig.{name} must be one of {allowed}, got {value!r}")
+    if cfg.decoder.goal_center == "learned" and cfg.decoder.anchor != "goal":
+        raise ValueError(
+            "ModelConfig.decoder.goal_center='learned' needs decoder.anchor='goal' "
+            f"(got anchor {cfg.decoder.anchor!r}): the center is what the goals are offsets from; "
+            "set decoder.goal_center=cv with that anchor"
+        )
     spt = cfg.decoder.steps_per_token
     if spt < 1 or cfg.future_steps % spt:
         raise ValueError(

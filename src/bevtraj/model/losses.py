@@ -287,10 +287,10 @@ def bevtraj_loss(pred: Prediction, batch: Batch, cfg: LossConfig) -> dict[str, t
         cfg: Loss recipe and weights.
 
     Returns:
-        ``goal``, ``disp``, ``dense``, the multimodal terms of the recipe (paper: ``nll``, ``kl``,
-        ``entropy``, ``aux``, each multiplied by its weight and ``multi_weight``; wta: ``reg``,
-        ``sigma``, ``cls``, each multiplied by its weight), all averaged over the decoder layers,
-        ``multi`` (their sum) and ``total``.
+        ``goal``, ``center`` (zero without a learned center), ``disp``, ``dense``, the multimodal
+        terms of the recipe (paper: ``nll``, ``kl``, ``entropy``, ``aux``, each multiplied by its
+        weight and ``multi_weight``; wta: ``reg``, ``sigma``, ``cls``, each multiplied by its
+        weight), all averaged over the decoder layers, ``multi`` (their sum) and ``total``.
     """
     gt = batch.agents_future[:, 0, :, :2]
     valid = batch.agents_future_valid[:, 0]
@@ -316,6 +316,14 @@ def bevtraj_loss(pred: Prediction, batch: Batch, cfg: LossConfig) -> dict[str, t
         out["goal"] = zero
         out["disp"] = zero
 
+    out["center"] = zero
+    if aux.goal_center is not None:  # every sample trains the learned center (no winner)
+        # Always SmoothL1: a squared center error kept the mode probabilities of the paper's
+        # recipe from learning (docs/training.md, "The most probable mode").
+        out["center"] = cfg.center_weight * goal_loss(
+            aux.goal_center[:, None], final, has, "smooth_l1", None, cfg.smooth_l1_beta
+        )
+
     dense = require_aux(aux.dense_future, "dense_future")
     dense_valid = batch.agents_future_valid & batch.agent_mask[:, :, None]
     out["dense"] = cfg.dense_weight * dense_loss(dense, batch.agents_future, dense_valid)
@@ -340,5 +348,5 @@ def bevtraj_loss(pred: Prediction, batch: Batch, cfg: LossConfig) -> dict[str, t
     for k, w in weights.items():
         out[k] = w * sums[k] / len(trajs)
     out["multi"] = sum((out[k] for k in weights), zero)
-    out["total"] = out["goal"] + out["disp"] + out["dense"] + out["multi"]
+    out["total"] = out["goal"] + out["center"] + out["disp"] + out["dense"] + out["multi"]
     return out

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import torch
+from torch import nn
 
 from bevtraj.conventions import AgentFeature
+from bevtraj.nn.mlp import MLP
 
 
 def current_velocity(target_past: torch.Tensor) -> torch.Tensor:
@@ -39,3 +41,33 @@ def constant_acceleration_path(
 def constant_velocity_end(velocity: torch.Tensor, steps: int, dt: float) -> torch.Tensor:
     """(B, 2) velocity -> (B, 1, 2) the constant-velocity position after ``steps * dt`` seconds."""
     return (velocity * (steps * dt))[:, None, :]
+
+
+class LearnedCenter(nn.Module):
+    """A learned end point for the goals to be offsets from (``decoder.goal_center="learned"``).
+
+    One regression per target from its history encoding and its scene feature, trained on every
+    sample (``loss.center_weight``) rather than winner-takes-all, so it learns how a target's
+    future depends on its past from far fewer windows than the mode heads do. The last layer starts
+    at zero: at initialisation the center is the constant-velocity end point.
+
+    Args:
+        d_model: Width D of both inputs.
+        scale_m: Metres per unit of the head's output.
+        steps: Future steps T.
+        dt: Step length (s).
+    """
+
+    def __init__(self, in_dim: int, hidden_dim: int, scale_m: float, steps: int, dt: float) -> None:
+        super().__init__()
+        self.mlp = MLP(in_dim, hidden_dim, 2, num_layers=3, activation=nn.ReLU)
+        nn.init.zeros_(self.mlp.last.weight)
+        nn.init.zeros_(self.mlp.last.bias)
+        self.scale_m = scale_m
+        self.steps = steps
+        self.dt = dt
+
+    def forward(self, inputs: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor:
+        """(B, in_dim) inputs, (B, 2) velocity -> (B, 2) end point."""
+        offset = self.mlp(inputs) * self.scale_m
+        return constant_velocity_end(velocity, self.steps, self.dt)[:, 0] + offset

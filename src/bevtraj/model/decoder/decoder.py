@@ -18,10 +18,11 @@ from torch import nn
 
 from bevtraj.conventions import DT
 from bevtraj.model.config import ModelConfig
-from bevtraj.model.decoder.anchor import constant_velocity_end, current_velocity
+from bevtraj.model.decoder.anchor import LearnedCenter, constant_velocity_end, current_velocity
 from bevtraj.model.decoder.itp import InitialTrajectoryPrediction, StageOutput
 from bevtraj.model.decoder.itr import RefinementLayer
 from bevtraj.model.decoder.sgcp import HistoryEmbedding, SGCPOutput, SparseGoalProposal
+from bevtraj.model.scaling import output_scale
 from bevtraj.nn.positional import time_encoding
 
 
@@ -35,6 +36,7 @@ class DecoderOutput:
         goals: (B, K, 2) SGCP goals (target frame), or None with SGCP off.
         goal_fde: (B, K) predicted FDE of each goal, or None with SGCP off.
         references: (B, K, 2) the ITP reference points (goals or anchors), target frame.
+        center: (B, 2) the learned center of the goals or anchors (``goal_center="learned"``), or None.
         sgcp: The SGCP output (BDA token positions / sampling locations), or None.
         itp_locations: (B, K, heads, points, 2) ego metres, or None without BEV.
         itr_locations: Per ITR layer (B, K, T', heads, points, 2) ego metres (empty without BEV;
@@ -46,6 +48,7 @@ class DecoderOutput:
     goals: torch.Tensor | None
     goal_fde: torch.Tensor | None
     references: torch.Tensor
+    center: torch.Tensor | None = None
     sgcp: SGCPOutput | None = None
     itp_locations: torch.Tensor | None = None
     itr_locations: list[torch.Tensor] = field(default_factory=list)
@@ -72,6 +75,11 @@ class IterativeDeformableDecoder(nn.Module):
             nn.init.xavier_uniform_(self.seeds)
             self.query_proj = nn.Linear(d, d)
             self.anchors = nn.Parameter(torch.empty(k, 2).uniform_(-1.0, 1.0) * cfg.decoder.anchor_init_m)
+            self.center = (
+                LearnedCenter(2 * d, d, output_scale(cfg.normalize), cfg.future_steps, DT)
+                if cfg.decoder.goal_center == "learned"
+                else None
+            )
         self.itp = InitialTrajectoryPrediction(cfg)
         self.time_pe: torch.Tensor
         tokens = cfg.future_steps // cfg.decoder.steps_per_token
@@ -106,18 +114,21 @@ class IterativeDeformableDecoder(nn.Module):
         b = target_past.shape[0]
         velocity = current_velocity(target_past)
         sgcp_out: SGCPOutput | None = None
-        goals = goal_fde = None
+        goals = goal_fde = center = None
         if self.use_sgcp:
             sgcp_out = self.sgcp(
                 target_past, target_valid, target_to_ego, context, context_mask, bev, bev_index
             )
-            query, goals, goal_fde = sgcp_out.query, sgcp_out.goals, sgcp_out.fde
+            query, goals, goal_fde, center = sgcp_out.query, sgcp_out.goals, sgcp_out.fde, sgcp_out.center
             references = goals.detach()
         else:
             h, _ = self.history(target_past, target_valid, target_to_ego)
             query = self.seeds.unsqueeze(0) + self.query_proj(h)[:, None]
             references = self.anchors.unsqueeze(0).expand(b, -1, -1)
-            if self.anchored:  # anchors as offsets from the constant-velocity end point
+            if self.center is not None:  # anchors as offsets from the learned center
+                center = self.center(torch.cat((h, context[:, 0]), dim=-1), velocity)
+                references = references + center.detach()[:, None]
+            elif self.anchored:  # anchors as offsets from the constant-velocity end point
                 references = references + constant_velocity_end(velocity, self.future_steps, DT)
 
         stage: StageOutput = self.itp(
@@ -137,5 +148,5 @@ class IterativeDeformableDecoder(nn.Module):
             if stage.locations is not None:
                 itr_locations.append(stage.locations)
         return DecoderOutput(
-            trajs, logits, goals, goal_fde, references, sgcp_out, itp_locations, itr_locations
+            trajs, logits, goals, goal_fde, references, center, sgcp_out, itp_locations, itr_locations
         )

@@ -21,7 +21,7 @@ from torch import nn
 from bevtraj.conventions import DT, AgentFeature
 from bevtraj.geometry import se2_apply, se2_apply_inverse, se2_rotate
 from bevtraj.model.config import ModelConfig
-from bevtraj.model.decoder.anchor import constant_velocity_end, current_velocity
+from bevtraj.model.decoder.anchor import LearnedCenter, constant_velocity_end, current_velocity
 from bevtraj.model.scaling import MOTION_SCALE_M, output_scale
 from bevtraj.model.scene_encoder.bda import BEVDeformableAggregation
 from bevtraj.nn.mlp import MLP
@@ -158,6 +158,8 @@ class SGCPOutput:
         query: (B, K, D) content queries Q_c.
         goals: (B, K, 2) goal candidates, target frame metres.
         fde: (B, K) predicted final displacement error of each goal.
+        center: (B, 2) the learned center the goals are offsets from (``goal_center="learned"``),
+            else None.
         token_positions: (B, Nq, 2) decoder-BDA token positions in the target frame (None without BEV).
         references_ego: (B, Nq, 2) reference points given to the decoder BDA (None without BEV).
         locations: Per decoder-BDA layer (B, Nq, heads, points, 2) ego-frame sampling locations.
@@ -166,6 +168,7 @@ class SGCPOutput:
     query: torch.Tensor
     goals: torch.Tensor
     fde: torch.Tensor
+    center: torch.Tensor | None = None
     token_positions: torch.Tensor | None = None
     references_ego: torch.Tensor | None = None
     locations: list[torch.Tensor] = field(default_factory=list)
@@ -206,6 +209,9 @@ class SparseGoalProposal(nn.Module):
         self.goal_scale = output_scale(cfg.normalize)
         self.anchored = dec.anchor == "goal"
         self.future_steps = cfg.future_steps
+        self.center = None
+        if dec.goal_center == "learned":  # reads the history encoding and the target's scene feature
+            self.center = LearnedCenter(2 * d, d, self.goal_scale, cfg.future_steps, DT)
         self.fde_head = MLP(d, d, 1, num_layers=2, activation=nn.ReLU)
 
     def forward(
@@ -255,7 +261,12 @@ class SparseGoalProposal(nn.Module):
         for block in self.blocks:
             q = block(q, keys, values, padding)
         goals = self.goal_head(q) * self.goal_scale
-        if self.anchored:  # goals as offsets from the constant-velocity end point
-            goals = goals + constant_velocity_end(current_velocity(target_past), self.future_steps, DT)
+        velocity = current_velocity(target_past)
+        center = None
+        if self.center is not None:  # goals as offsets from the learned center (its own loss trains it)
+            center = self.center(torch.cat((h, context[:, 0]), dim=-1), velocity)
+            goals = goals + center.detach()[:, None]
+        elif self.anchored:  # goals as offsets from the constant-velocity end point
+            goals = goals + constant_velocity_end(velocity, self.future_steps, DT)
         fde = self.fde_head(q).squeeze(-1)
-        return SGCPOutput(q, goals, fde, positions, refs_ego, locations)
+        return SGCPOutput(q, goals, fde, center, positions, refs_ego, locations)
