@@ -2,10 +2,11 @@
 
 1. generates the world's train and val splits (cached under ``--out``; reused when present),
 2. pre-trains the sensor encoder on BEV map segmentation (the paper's first stage),
-3. trains, each for a fixed number of optimizer steps (the same seed gives the same table on any
-   machine): the plain MLP (``mlp`` config), the HD-map baseline (``hdmap`` config: map within
-   +-50 m of the ego), the trajectory-only BEVTraj and BEVTraj (LiDAR + cameras,
-   the pre-trained encoder kept fixed), the two BEVTraj variants with the same recipe,
+3. trains, each for a fixed number of optimizer steps (the same seed gives the same table on the
+   same kind of CPU; another CPU's float kernels round differently, see the README): the plain
+   MLP (``mlp`` config), the HD-map baseline (``hdmap`` config: map within +-50 m of the ego),
+   the trajectory-only BEVTraj and BEVTraj (LiDAR + cameras, the pre-trained encoder kept fixed),
+   the two BEVTraj variants with the same recipe,
 4. scores them beside constant velocity and CTRV on the held-out val split (the paper's columns),
 5. writes the table (results.md / results.json), the learning curves (learning_curves.csv / .png),
    PNGs of predictions over the BEV and the pictures that explain BEVTraj on one val scene step
@@ -136,8 +137,9 @@ def run_comparison(
     from bevtraj.data.sources.base import make_source, source_options
     from bevtraj.train.config import load_config
 
-    # One thread per training run whatever the machine (the same seed gives the same numbers on
-    # any machine); the runs without sensors train in a second process beside the sensor lane.
+    # One thread per training run whatever the core count (the same seed gives the same numbers on
+    # the same kind of CPU, however many cores it has); the runs without sensors train in a
+    # second process beside the sensor lane.
     torch.set_num_threads(1)
     parallel = (os.cpu_count() or 1) >= 2
     out = Path(out)

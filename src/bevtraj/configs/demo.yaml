@@ -1,5 +1,5 @@
 # What `bevtraj demo` trains: the tiny BEVTraj on the embedded world, for a fixed number of optimizer
-# steps (never a wall-clock budget: the same seed gives the same table on any machine).
+# steps (never a wall-clock budget: the same seed gives the same table on the same kind of CPU).
 # The demo trains this twice, BEVTraj (LiDAR + cameras; the sensor encoder pre-trained on map
 # segmentation and kept fixed) and the trajectory-only variant (model.use_bev=false), with the same
 # recipe, plus the plain MLP of mlp.yaml and the HD-map baseline of hdmap.yaml; about 15 minutes on

@@ -3,7 +3,7 @@
 # About 30 minutes on two idle CPU cores instead of 15 (estimated from the 15-minute run's phases;
 # the one measured run took 36 minutes, with the world cached, on a busy machine). It exists
 # because the tiny BEVTraj is limited by its training steps at the demo budget, not by its recipe
-# (docs/training.md, "Steps, not the recipe"). The same seed gives the same table on any machine.
+# (docs/training.md, "Steps, not the recipe"). The same seed gives the same table on the same kind of CPU.
 extends: demo
 optim:
   schedule_steps: 1350
