@@ -339,8 +339,9 @@ def test_wta_loss_keys_and_weights() -> None:
     pred = _prediction(layers, _goals_nearest_not_winner(gt, mask))
     cfg = replace(loss_preset("wta"), reg_weight=2.0, sigma_weight=0.3, cls_weight=0.7)
     out = bevtraj_loss(pred, _batch(gt, mask, fut_all, valid_all), cfg)
-    assert set(out) == {"reg", "sigma", "cls", "goal", "disp", "dense", "multi", "total"}
+    assert set(out) == {"reg", "sigma", "cls", "goal", "center", "disp", "dense", "multi", "total"}
     assert all(torch.isfinite(v) for v in out.values())
+    assert out["center"].item() == 0.0  # no learned goal center in this prediction
     trajs, logits = pred.aux.layer_trajs, pred.aux.layer_logits
     assert isinstance(trajs, list) and isinstance(logits, list)
     shared = torch.tensor(winners[-1])
