@@ -4,11 +4,13 @@ per-term gradient norms at the first logged step after every ``train.diagnostics
 from __future__ import annotations
 
 import csv
+import logging
+import warnings
 from pathlib import Path
 
 import pytest
 
-from bevtraj.train.trainer import fit
+from bevtraj.train.trainer import fit, quiet_lightning
 
 from .standin import StandInModel
 from .test_resume import config, data
@@ -49,3 +51,22 @@ def test_no_gradient_norms_when_off(tmp_path: Path, every: int) -> None:
     result = fit(cfg, model=StandInModel(), datamodule=data())
     header = (result.run_dir / "csv" / "metrics.csv").read_text().splitlines()[0]
     assert "diag/grad_" not in header and "train/loss" in header
+
+
+def test_lightning_advert_is_not_logged_but_its_other_messages_are(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    with caplog.at_level(logging.INFO):
+        fit(config(tmp_path, "quiet", "train.max_epochs=1"), model=StandInModel(), datamodule=data())
+    messages = [record.getMessage() for record in caplog.records]
+    assert any("GPU available" in m for m in messages)  # Lightning's own start-up lines still show
+    assert not any("litlogger" in m for m in messages)
+
+
+def test_only_the_pytree_deprecation_warning_is_silenced() -> None:
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        quiet_lightning()
+        warnings.warn("`isinstance(treespec, LeafSpec)` is deprecated, use ...", FutureWarning, stacklevel=1)
+        warnings.warn("something else is deprecated", FutureWarning, stacklevel=1)
+    assert [str(w.message) for w in seen] == ["something else is deprecated"]

@@ -16,7 +16,9 @@ RNG streams, so it ends with the same weights as an uninterrupted run with the s
 
 from __future__ import annotations
 
+import logging
 import random
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -139,6 +141,29 @@ def build_strategy(cfg: TrainConfig) -> tuple[Any, list[Any]]:
     return "auto", [AtomicCheckpointIO()]
 
 
+_LIGHTNING_ADVERT = "\U0001f4a1 Tip:"
+"""How Lightning's advertisement for its cloud logger starts (printed at every Trainer)."""
+
+
+class _DropAdvert(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not record.getMessage().startswith(_LIGHTNING_ADVERT)
+
+
+def quiet_lightning() -> None:
+    """Silence two lines Lightning prints on every run that tell the user nothing about it.
+
+    The "Tip" that advertises Lightning's cloud logger, and the deprecation warning that
+    Lightning's own pytree helper triggers in PyTorch (``isinstance(treespec, LeafSpec)``). Every
+    other Lightning message and warning is kept. Idempotent.
+    """
+    from lightning_utilities.core import rank_zero
+
+    if not any(isinstance(f, _DropAdvert) for f in rank_zero.log.filters):
+        rank_zero.log.addFilter(_DropAdvert())
+    warnings.filterwarnings("ignore", message=r"`isinstance\(treespec, LeafSpec\)` is deprecated")
+
+
 def build_trainer(
     cfg: ExperimentConfig, callbacks: Sequence[Callback] = (), loggers: bool = True
 ) -> tuple[pl.Trainer, ModelCheckpoint]:
@@ -192,6 +217,7 @@ def build_trainer(
             CSVLogger(save_dir=str(run_dir), name="csv", version=""),
         ]
     strategy, plugins = build_strategy(tc)
+    quiet_lightning()
     trainer = pl.Trainer(
         accelerator=tc.accelerator,
         devices=parse_devices(tc.devices),
