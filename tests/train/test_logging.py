@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from bevtraj.train.trainer import fit, quiet_lightning
+from bevtraj.train.lightning_quiet import quiet_lightning
+from bevtraj.train.trainer import fit
 
 from .standin import StandInModel
 from .test_resume import config, data

@@ -32,6 +32,7 @@ from bevtraj.model.sensor_encoder import SensorEncoder, SensorEncoderConfig, bui
 from bevtraj.model.sensor_encoder.config import sensor_encoder_preset
 from bevtraj.model.sensor_encoder.seg_head import BEVSegHead, labels_to_grid
 from bevtraj.train.checkpoint import atomic_write_bytes
+from bevtraj.train.lightning_quiet import quiet_lightning
 from bevtraj.train.segmentation_module import EpochHook, SegmentationModule, bev_labels
 
 CHECKPOINT_FORMAT = "bevtraj-sensor-pretrain-v1"
@@ -161,6 +162,7 @@ def pretrain(
 
     module = SegmentationModule(model, cfg, after_epoch)
     accelerator, devices = _trainer_devices(device)
+    quiet_lightning()
     trainer = pl.Trainer(
         accelerator=accelerator,
         devices=devices,

@@ -16,9 +16,7 @@ RNG streams, so it ends with the same weights as an uninterrupted run with the s
 
 from __future__ import annotations
 
-import logging
 import random
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,6 +49,7 @@ from bevtraj.train.config import (
     to_yaml,
 )
 from bevtraj.train.datamodule import BEVTrajDataModule, build_datamodule
+from bevtraj.train.lightning_quiet import quiet_lightning
 from bevtraj.train.module import MONITOR, BEVTrajModule, build_model
 
 LAST = "last"
@@ -139,29 +138,6 @@ def build_strategy(cfg: TrainConfig) -> tuple[Any, list[Any]]:
         )
         return strategy, []
     return "auto", [AtomicCheckpointIO()]
-
-
-_LIGHTNING_ADVERT = "\U0001f4a1 Tip:"
-"""How Lightning's advertisement for its cloud logger starts (printed at every Trainer)."""
-
-
-class _DropAdvert(logging.Filter):
-    def filter(self, record: logging.LogRecord) -> bool:
-        return not record.getMessage().startswith(_LIGHTNING_ADVERT)
-
-
-def quiet_lightning() -> None:
-    """Silence two lines Lightning prints on every run that tell the user nothing about it.
-
-    The "Tip" that advertises Lightning's cloud logger, and the deprecation warning that
-    Lightning's own pytree helper triggers in PyTorch (``isinstance(treespec, LeafSpec)``). Every
-    other Lightning message and warning is kept. Idempotent.
-    """
-    from lightning_utilities.core import rank_zero
-
-    if not any(isinstance(f, _DropAdvert) for f in rank_zero.log.filters):
-        rank_zero.log.addFilter(_DropAdvert())
-    warnings.filterwarnings("ignore", message=r"`isinstance\(treespec, LeafSpec\)` is deprecated")
 
 
 def build_trainer(

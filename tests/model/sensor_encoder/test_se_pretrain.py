@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 from pathlib import Path
 
@@ -174,3 +175,13 @@ def test_the_first_sample_is_predicted_in_eval_mode_and_both_pictures_are_drawn(
     batch.bev_labels = None
     with pytest.raises(DataError, match="needs BEV labels"):
         predict_first_sample(model, batch)
+
+
+def test_pretraining_does_not_log_lightnings_advert(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    batches = [synthetic_road_batch(2, points=2000, seed=s) for s in range(2)]
+    cfg = PretrainConfig(encoder=sensor_encoder_preset("tiny", mode="lidar"), epochs=1, head_channels=8)
+    with caplog.at_level(logging.INFO):
+        pretrain(cfg, batches, batches[:1], progress=False)
+    messages = [record.getMessage() for record in caplog.records]
+    assert any("GPU available" in m for m in messages)  # Lightning's own start-up lines still show
+    assert not any("litlogger" in m for m in messages)
