@@ -28,9 +28,13 @@ def _learned(**kw: object) -> ModelConfig:
 
 def test_center_starts_at_constant_velocity_end() -> None:
     g = torch.Generator().manual_seed(0)
-    center = LearnedCenter(32, 16, 10.0, FUTURE_STEPS, DT)
-    x, vel = torch.randn(5, 32, generator=g), torch.randn(5, 2, generator=g)
-    torch.testing.assert_close(center(x, vel), vel * (FUTURE_STEPS * DT))
+    center = LearnedCenter(16, 10.0, FUTURE_STEPS, DT)
+    h, feat, vel = (
+        torch.randn(5, 16, generator=g),
+        torch.randn(5, 16, generator=g),
+        torch.randn(5, 2, generator=g),
+    )
+    torch.testing.assert_close(center(h, feat, vel), vel * (FUTURE_STEPS * DT))
 
 
 @pytest.mark.parametrize("sgcp", [True, False])

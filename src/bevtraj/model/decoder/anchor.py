@@ -52,22 +52,55 @@ class LearnedCenter(nn.Module):
     at zero: at initialisation the center is the constant-velocity end point.
 
     Args:
-        d_model: Width D of both inputs.
+        d_model: Width D of both inputs (and of the hidden layers).
         scale_m: Metres per unit of the head's output.
         steps: Future steps T.
         dt: Step length (s).
     """
 
-    def __init__(self, in_dim: int, hidden_dim: int, scale_m: float, steps: int, dt: float) -> None:
+    def __init__(self, d_model: int, scale_m: float, steps: int, dt: float) -> None:
         super().__init__()
-        self.mlp = MLP(in_dim, hidden_dim, 2, num_layers=3, activation=nn.ReLU)
+        self.mlp = MLP(2 * d_model, d_model, 2, num_layers=3, activation=nn.ReLU)
         nn.init.zeros_(self.mlp.last.weight)
         nn.init.zeros_(self.mlp.last.bias)
         self.scale_m = scale_m
         self.steps = steps
         self.dt = dt
 
-    def forward(self, inputs: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor:
-        """(B, in_dim) inputs, (B, 2) velocity -> (B, 2) end point."""
-        offset = self.mlp(inputs) * self.scale_m
+    def forward(self, history: torch.Tensor, feature: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor:
+        """(B, D) history encoding, (B, D) target scene feature, (B, 2) velocity -> (B, 2) end point."""
+        offset = self.mlp(torch.cat((history, feature), dim=-1)) * self.scale_m
         return constant_velocity_end(velocity, self.steps, self.dt)[:, 0] + offset
+
+
+def offset_origin(
+    center: LearnedCenter | None,
+    anchored: bool,
+    history: torch.Tensor,
+    feature: torch.Tensor,
+    velocity: torch.Tensor,
+    steps: int,
+    dt: float,
+) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+    """What the SGCP goals (or, SGCP off, the anchors) are offsets from.
+
+    Args:
+        center: The learned center, or None (``goal_center="cv"``).
+        anchored: ``decoder.anchor == "goal"``.
+        history: (B, D) target-history encoding.
+        feature: (B, D) the target's scene feature.
+        velocity: (B, 2) current velocity (target frame).
+        steps: Future steps T.
+        dt: Step length (s).
+
+    Returns:
+        ``(origin, learned)``: origin (B, 1, 2) to add to the offsets (the learned center detached,
+        so only its own loss trains it; else the constant-velocity end point when anchored; else
+        None), and the learned center (B, 2) for its loss, or None.
+    """
+    if center is not None:
+        learned = center(history, feature, velocity)
+        return learned.detach()[:, None], learned
+    if anchored:
+        return constant_velocity_end(velocity, steps, dt), None
+    return None, None

@@ -18,7 +18,7 @@ from torch import nn
 
 from bevtraj.conventions import DT
 from bevtraj.model.config import ModelConfig
-from bevtraj.model.decoder.anchor import LearnedCenter, constant_velocity_end, current_velocity
+from bevtraj.model.decoder.anchor import LearnedCenter, current_velocity, offset_origin
 from bevtraj.model.decoder.itp import InitialTrajectoryPrediction, StageOutput
 from bevtraj.model.decoder.itr import RefinementLayer
 from bevtraj.model.decoder.sgcp import HistoryEmbedding, SGCPOutput, SparseGoalProposal
@@ -76,7 +76,7 @@ class IterativeDeformableDecoder(nn.Module):
             self.query_proj = nn.Linear(d, d)
             self.anchors = nn.Parameter(torch.empty(k, 2).uniform_(-1.0, 1.0) * cfg.decoder.anchor_init_m)
             self.center = (
-                LearnedCenter(2 * d, d, output_scale(cfg.normalize), cfg.future_steps, DT)
+                LearnedCenter(d, output_scale(cfg.normalize), cfg.future_steps, DT)
                 if cfg.decoder.goal_center == "learned"
                 else None
             )
@@ -125,11 +125,11 @@ class IterativeDeformableDecoder(nn.Module):
             h, _ = self.history(target_past, target_valid, target_to_ego)
             query = self.seeds.unsqueeze(0) + self.query_proj(h)[:, None]
             references = self.anchors.unsqueeze(0).expand(b, -1, -1)
-            if self.center is not None:  # anchors as offsets from the learned center
-                center = self.center(torch.cat((h, context[:, 0]), dim=-1), velocity)
-                references = references + center.detach()[:, None]
-            elif self.anchored:  # anchors as offsets from the constant-velocity end point
-                references = references + constant_velocity_end(velocity, self.future_steps, DT)
+            origin, center = offset_origin(
+                self.center, self.anchored, h, context[:, 0], velocity, self.future_steps, DT
+            )
+            if origin is not None:  # anchors as offsets from the center or the constant-velocity end point
+                references = references + origin
 
         stage: StageOutput = self.itp(
             query, references, context, context_mask, bev, target_to_ego, velocity, bev_index

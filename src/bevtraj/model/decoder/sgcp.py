@@ -21,7 +21,7 @@ from torch import nn
 from bevtraj.conventions import DT, AgentFeature
 from bevtraj.geometry import se2_apply, se2_apply_inverse, se2_rotate
 from bevtraj.model.config import ModelConfig
-from bevtraj.model.decoder.anchor import LearnedCenter, constant_velocity_end, current_velocity
+from bevtraj.model.decoder.anchor import LearnedCenter, current_velocity, offset_origin
 from bevtraj.model.scaling import MOTION_SCALE_M, output_scale
 from bevtraj.model.scene_encoder.bda import BEVDeformableAggregation
 from bevtraj.nn.mlp import MLP
@@ -211,7 +211,7 @@ class SparseGoalProposal(nn.Module):
         self.future_steps = cfg.future_steps
         self.center = None
         if dec.goal_center == "learned":  # reads the history encoding and the target's scene feature
-            self.center = LearnedCenter(2 * d, d, self.goal_scale, cfg.future_steps, DT)
+            self.center = LearnedCenter(d, self.goal_scale, cfg.future_steps, DT)
         self.fde_head = MLP(d, d, 1, num_layers=2, activation=nn.ReLU)
 
     def forward(
@@ -261,12 +261,10 @@ class SparseGoalProposal(nn.Module):
         for block in self.blocks:
             q = block(q, keys, values, padding)
         goals = self.goal_head(q) * self.goal_scale
-        velocity = current_velocity(target_past)
-        center = None
-        if self.center is not None:  # goals as offsets from the learned center (its own loss trains it)
-            center = self.center(torch.cat((h, context[:, 0]), dim=-1), velocity)
-            goals = goals + center.detach()[:, None]
-        elif self.anchored:  # goals as offsets from the constant-velocity end point
-            goals = goals + constant_velocity_end(velocity, self.future_steps, DT)
+        origin, center = offset_origin(
+            self.center, self.anchored, h, context[:, 0], current_velocity(target_past), self.future_steps, DT
+        )
+        if origin is not None:  # goals as offsets from the center or the constant-velocity end point
+            goals = goals + origin
         fde = self.fde_head(q).squeeze(-1)
         return SGCPOutput(q, goals, fde, center, positions, refs_ego, locations)
