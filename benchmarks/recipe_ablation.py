@@ -37,7 +37,7 @@ PAPER_STRUCTURE: tuple[str, ...] = (
 """The tiny sizes with every structural recipe switch at the paper's value."""
 
 ROWS: dict[str, tuple[str, ...]] = {
-    "paper structure and losses": (*PAPER_STRUCTURE, "loss=paper"),
+    "paper structure and losses": (*PAPER_STRUCTURE, "loss=paper", "model.top_mode=probability"),
     "tiny (measured recipe)": (),
     "- normalize": ("model.normalize=false",),
     "- goal anchoring": ("model.decoder.anchor=none",),
@@ -50,6 +50,7 @@ ROWS: dict[str, tuple[str, ...]] = {
     "+ winner-takes-all loss": ("loss=wta",),
     "+ no BEV reduction": ("model.bev_reduction=none",),
     "+ learned goal center": ("model.decoder.goal_center=learned",),
+    "- top mode of least expected error (argmax probability)": ("model.top_mode=probability",),
 }
 """Row label -> overrides on top of the demo config with the label-raster BEV."""
 

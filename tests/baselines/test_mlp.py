@@ -206,3 +206,19 @@ def test_both_baselines_refuse_a_bad_shared_loss_field(field: str, value: float)
         with pytest.raises(ValueError, match=rf"{cls.__name__}\.{field} is out of range"):
             cls(**{field: value}).validate()
         cls().validate()
+
+
+def test_eval_mode_reports_the_least_risk_mode_first() -> None:
+    # model.top_mode=expected_fde acts in eval mode only: training reads the classifier's softmax.
+    from bevtraj.nn.top_mode import rank_top_mode
+
+    torch.manual_seed(0)
+    model = MLPBaseline(MLPConfig(), num_modes=6, top_mode="expected_fde")
+    batch = make_batch(b=16)
+    trained = model(batch)
+    assert trained.aux is not None and trained.aux.layer_logits is not None
+    torch.testing.assert_close(trained.probs, trained.aux.layer_logits[0].softmax(-1))
+    pred = model.predict(batch)
+    torch.testing.assert_close(pred.probs, rank_top_mode(pred.trajs, trained.probs, "expected_fde"))
+    with pytest.raises(ValueError, match="top_mode"):
+        MLPBaseline(MLPConfig(), num_modes=6, top_mode="mean")

@@ -355,7 +355,8 @@ def test_overfitting_makes_the_most_probable_mode_the_best_mode(loss: str) -> No
     from bevtraj.model.losses import best_mode
 
     torch.manual_seed(0)
-    cfg = tiny(num_modes=4, decoder=replace(tiny().decoder, num_refine_layers=1))
+    # What the classifier learned: reported as it is (top_mode=expected_fde would re-rank it).
+    cfg = tiny(num_modes=4, decoder=replace(tiny().decoder, num_refine_layers=1), top_mode="probability")
     if loss != "tiny":
         cfg = replace(cfg, loss=loss_preset(loss))
     model = BEVTraj(cfg)
@@ -371,6 +372,26 @@ def test_overfitting_makes_the_most_probable_mode_the_best_mode(loss: str) -> No
     best = best_mode(pred.trajs, batch.agents_future[:, 0, :, :2], batch.agents_future_valid[:, 0])
     agree = (pred.probs.argmax(-1) == best).sum().item()
     assert agree >= 6, (agree, pred.probs, best)
+
+
+def test_eval_mode_reports_the_least_risk_mode_first() -> None:
+    # The tiny preset's top_mode=expected_fde re-ranks in eval mode only; the paper's keeps the softmax.
+    from bevtraj.nn.top_mode import rank_top_mode
+
+    assert tiny().top_mode == "expected_fde" and ModelConfig().top_mode == "probability"
+    torch.manual_seed(0)
+    model = BEVTraj(tiny())
+    batch = make_batch(b=6)
+    trained = model(batch)
+    assert trained.aux is not None and trained.aux.layer_logits is not None
+    torch.testing.assert_close(trained.probs, trained.aux.layer_logits[-1].softmax(-1))
+    pred = model.predict(batch)
+    logits = pred.aux.layer_logits if pred.aux is not None else None
+    assert logits is not None
+    expected = rank_top_mode(pred.trajs, logits[-1].softmax(-1), "expected_fde")
+    torch.testing.assert_close(pred.probs, expected)
+    with pytest.raises(ValueError, match="top_mode"):
+        BEVTraj(tiny(top_mode="median"))
 
 
 def test_a_training_step_checks_the_batch_once(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -32,6 +32,7 @@ from bevtraj.data.map_crop import VectorMapConfig
 from bevtraj.data.schema import Batch
 from bevtraj.data.vector_map import MapType
 from bevtraj.nn.mlp import MLP
+from bevtraj.nn.top_mode import check_top_mode, with_top_mode
 from bevtraj.prediction import Prediction, predict_in_eval
 
 FUSIONS: tuple[str, ...] = ("early", "late")
@@ -118,15 +119,17 @@ class HDMapBaseline(nn.Module):
     Args:
         cfg: Its configuration.
         num_modes: Modes K.
+        top_mode: Which mode carries the highest probability in eval mode (:mod:`bevtraj.nn.top_mode`).
 
     Attributes:
         vector_map: The crop the data must carry (``evaluate`` and the data module read it).
         stats: Running counts of repaired map input (:class:`~bevtraj.baselines.hdmap_inputs.MapInputStats`).
     """
 
-    def __init__(self, cfg: HDMapConfig, num_modes: int) -> None:
+    def __init__(self, cfg: HDMapConfig, num_modes: int, top_mode: str = "probability") -> None:
         super().__init__()
         cfg.validate()
+        self.top_mode = check_top_mode(top_mode)
         if num_modes < 1:
             raise ValueError(f"HDMapBaseline: num_modes must be >= 1, got {num_modes}")
         self.cfg = cfg
@@ -180,7 +183,8 @@ class HDMapBaseline(nn.Module):
         out = self.head(self.norm(self.decoder(queries, memory, memory_key_padding_mask=~mask)))
         logits = out[..., 0]
         raw = out[..., 1:].reshape(b, k, FUTURE_STEPS, 5)
-        return velocity_prediction(raw, logits, self.cfg.sigma_min)
+        pred = velocity_prediction(raw, logits, self.cfg.sigma_min)
+        return pred if self.training else with_top_mode(pred, self.top_mode)
 
     def loss(self, pred: Prediction, batch: Batch) -> dict[str, torch.Tensor]:
         """``reg``, ``sigma``, ``cls`` (weighted) and ``total`` (:func:`wta_loss`)."""

@@ -22,6 +22,7 @@ from bevtraj.conventions import FUTURE_STEPS, PAST_STEPS, AgentFeature
 from bevtraj.data.schema import Batch
 from bevtraj.model.scaling import MOTION_SCALE_M
 from bevtraj.nn.mlp import MLP
+from bevtraj.nn.top_mode import check_top_mode, with_top_mode
 from bevtraj.prediction import Prediction, predict_in_eval
 
 _COLUMNS = (AgentFeature.X, AgentFeature.Y, AgentFeature.VX, AgentFeature.VY,
@@ -89,11 +90,13 @@ class MLPBaseline(nn.Module):
     Args:
         cfg: Its configuration.
         num_modes: Modes K.
+        top_mode: Which mode carries the highest probability in eval mode (:mod:`bevtraj.nn.top_mode`).
     """
 
-    def __init__(self, cfg: MLPConfig, num_modes: int) -> None:
+    def __init__(self, cfg: MLPConfig, num_modes: int, top_mode: str = "probability") -> None:
         super().__init__()
         cfg.validate()
+        self.top_mode = check_top_mode(top_mode)
         if num_modes < 1:
             raise ValueError(f"MLPBaseline: num_modes must be >= 1, got {num_modes}")
         self.cfg = cfg
@@ -107,7 +110,8 @@ class MLPBaseline(nn.Module):
         out = self.net(mlp_inputs(batch, self.cfg.neighbours).to(next(self.parameters()).dtype))
         logits = out[:, :k]
         raw = out[:, k:].view(b, k, FUTURE_STEPS, 5)
-        return velocity_prediction(raw, logits, self.cfg.sigma_min)
+        pred = velocity_prediction(raw, logits, self.cfg.sigma_min)
+        return pred if self.training else with_top_mode(pred, self.top_mode)
 
     def loss(self, pred: Prediction, batch: Batch) -> dict[str, torch.Tensor]:
         """``reg``, ``sigma``, ``cls`` (weighted) and ``total`` (:func:`wta_loss`)."""

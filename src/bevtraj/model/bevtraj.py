@@ -23,6 +23,7 @@ from bevtraj.model.decoder.decoder import IterativeDeformableDecoder
 from bevtraj.model.losses import bevtraj_loss
 from bevtraj.model.scene_encoder.encoder import SceneContextEncoder
 from bevtraj.model.validate import validate_batch, validate_bev
+from bevtraj.nn.top_mode import with_top_mode
 from bevtraj.prediction import Prediction, PredictionAux, SamplingLocations, predict_in_eval
 
 
@@ -154,7 +155,8 @@ class BEVTraj(nn.Module):
                 itr=out.itr_locations,
             ),
         )
-        return Prediction(out.trajs[-1], out.logits[-1].softmax(-1), out.goals, aux)
+        pred = Prediction(out.trajs[-1], out.logits[-1].softmax(-1), out.goals, aux)
+        return pred if self.training else with_top_mode(pred, cfg.top_mode)
 
     def loss(self, pred: Prediction, batch: Batch) -> dict[str, torch.Tensor]:
         """Weighted loss terms and ``total`` (see :func:`bevtraj.model.losses.bevtraj_loss`).

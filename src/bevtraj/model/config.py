@@ -37,6 +37,9 @@ one):
   * ``decoder.cumulative``: ITP's per-step outputs are displacements summed over time.
   * ``decoder.steps_per_token``: ITP / ITR tokens stand for this many steps (paper: 1).
   * ``loss``: see :class:`LossConfig` (``recipe``, ``shared_winner``, ``goal_loss``).
+  * ``top_mode``: ``"probability"`` (paper) or ``"expected_fde"``: in eval mode the mode of least
+    expected final displacement under the predicted mixture takes the highest probability
+    (:mod:`bevtraj.nn.top_mode`); every learned architecture of an experiment reads it.
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ from bevtraj.geometry import BEVGrid
 from bevtraj.model.presets import preset_config
 from bevtraj.model.scene_encoder.config import BDAConfig, EncoderConfig
 from bevtraj.nn.global_attention import BEV_ATTENTIONS
+from bevtraj.nn.top_mode import TOP_MODES
 
 SGCP_REFERENCES: tuple[str, ...] = ("ego", "target", "both")
 
@@ -194,6 +198,7 @@ class ModelConfig:
         encoder: Scene context encoder settings.
         decoder: Decoder settings.
         loss: Loss weights.
+        top_mode: Which mode carries the highest probability in eval mode (:mod:`bevtraj.nn.top_mode`).
     """
 
     d_model: int = 256
@@ -214,6 +219,7 @@ class ModelConfig:
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
     decoder: DecoderConfig = field(default_factory=DecoderConfig)
     loss: LossConfig = field(default_factory=LossConfig)
+    top_mode: str = "probability"
 
     @property
     def grid(self) -> BEVGrid:
@@ -255,6 +261,7 @@ def validate_config(cfg: ModelConfig) -> None:
         ("loss.goal_loss", cfg.loss.goal_loss, GOAL_LOSSES),
         ("loss.mode_target", cfg.loss.mode_target, MODE_TARGETS),
         ("decoder.bev_attention", cfg.decoder.bev_attention, BEV_ATTENTIONS),
+        ("top_mode", cfg.top_mode, TOP_MODES),
     )
     for name, value, allowed in choices:
         if value not in allowed:

@@ -207,8 +207,8 @@ def build_model(cfg: ExperimentConfig) -> nn.Module:
     from bevtraj.model.sensor_encoder import build_sensor_encoder
 
     if cfg.architecture == "mlp":
-        return MLPBaseline(cfg.mlp, cfg.model.num_modes)
+        return MLPBaseline(cfg.mlp, cfg.model.num_modes, cfg.model.top_mode)
     if cfg.architecture == "hdmap":
-        return HDMapBaseline(cfg.hdmap, cfg.model.num_modes)
+        return HDMapBaseline(cfg.hdmap, cfg.model.num_modes, cfg.model.top_mode)
     sensor_encoder = build_sensor_encoder(cfg.sensor) if cfg.model.use_bev else None
     return BEVTraj(cfg.model, sensor_encoder)

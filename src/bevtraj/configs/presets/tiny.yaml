@@ -10,6 +10,7 @@ model:
   bev_size: 64
   bev_norm_groups: 8
   normalize: true             # inputs in units of 10 m / 5 m, decoder outputs in 10 m
+  top_mode: expected_fde      # the mode of least expected end-point error is reported first
   encoder:
     pre_encoder_heads: 4
     pre_encoder_ffn_dim: 128
