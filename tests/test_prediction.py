@@ -1,14 +1,17 @@
-"""PredictionAux: concatenation of batches and tensor mapping."""
+"""PredictionAux: concatenation of batches and tensor mapping; the agent slots of a predictor."""
 
 from __future__ import annotations
 
 import pytest
 import torch
 
+from bevtraj.baselines import ConstantVelocity
+from bevtraj.conventions import MAX_AGENTS
 from bevtraj.prediction import (
     PredictionAux,
     SamplingLocations,
     WorldPrediction,
+    agent_slots,
     concat_predictions,
 )
 
@@ -74,3 +77,11 @@ def test_map_tensors_reaches_every_tensor() -> None:
     assert head.goal_fde is not None and head.goal_fde.shape[0] == 1
     assert head.locations is not None and head.locations.itp is not None
     assert head.locations.itp.shape[0] == 1 and head.locations.encoder_bda[0].shape[0] == 1
+
+
+def test_agent_slots_are_the_callers_then_the_predictors_then_max_agents() -> None:
+    class Trained(ConstantVelocity):
+        max_agents = 16
+
+    assert agent_slots(Trained()) == 16 and agent_slots(Trained(), 8) == 8
+    assert agent_slots(ConstantVelocity()) == MAX_AGENTS and agent_slots(ConstantVelocity(), 4) == 4

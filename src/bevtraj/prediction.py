@@ -14,6 +14,7 @@ from typing import Protocol, TypeVar, runtime_checkable
 import torch
 from torch import nn
 
+from bevtraj.conventions import MAX_AGENTS
 from bevtraj.data.schema import Batch
 from bevtraj.geometry import se2_apply
 
@@ -138,6 +139,19 @@ class Predictor(Protocol):
     """Anything that maps a :class:`Batch` to a :class:`Prediction` (CV, CTRV, BEVTraj, ...)."""
 
     def predict(self, batch: Batch) -> Prediction: ...
+
+
+def agent_slots(predictor: object, max_agents: int | None = None) -> int:
+    """Agent slots N of the windows ``predictor`` is run on.
+
+    ``max_agents`` when given; else the predictor's own ``max_agents`` (a checkpoint's
+    ``data.max_agents``: the N it was trained with); else :data:`~bevtraj.conventions.MAX_AGENTS`.
+    A model that attends to every agent it is given (the HD-map baseline) predicts differently from
+    windows cut with more slots than it was trained on, so the evaluations default to its own N.
+    """
+    if max_agents is not None:
+        return max_agents
+    return int(getattr(predictor, "max_agents", MAX_AGENTS))
 
 
 @dataclass(kw_only=True)

@@ -18,7 +18,7 @@ from bevtraj.cli import main
 from bevtraj.conventions import FUTURE_STEPS
 from bevtraj.data.collate import collate_samples
 from bevtraj.data.map_crop import VectorMapConfig
-from bevtraj.data.schema import Batch, DataError, Scene, Window
+from bevtraj.data.schema import Batch, DataError, Sample, Scene, Window
 from bevtraj.data.vector_map import MapType, SceneMap
 from bevtraj.data.windows import make_sample
 from bevtraj.model.losses import mode_errors
@@ -173,6 +173,58 @@ def test_a_crop_without_lanes_is_predicted_from_the_agents(fusion: str) -> None:
     assert net.stats["windows without any map polyline"] == 1
     lone = net.predict(batch_of([curve_scene(40.0, 10.0)]))  # the other window is not disturbed
     torch.testing.assert_close(pred.trajs[:1], lone.trajs, atol=1e-5, rtol=1e-5)
+
+
+def near_third_scene(name: str = "near") -> Scene:
+    """``curve_scene`` with its third car parked 20 m to the side: inside the map range, but the
+    last of the three by distance from the curving car (so a 2-slot window leaves it out)."""
+    scene = curve_scene(40.0, 10.0, name=name)
+    positions = np.array(scene.positions, copy=True)
+    positions[2] = [0.0, -20.0]
+    return replace(scene, positions=positions)
+
+
+@pytest.mark.parametrize("fusion", ["early", "late"])
+def test_a_window_is_predicted_alone_as_inside_any_batch(fusion: str) -> None:
+    """A window's prediction does not depend on the other windows of its batch nor on how many
+    padded agent slots the batch has (measured while looking for the demo / CLI gap: exact)."""
+    net = model(replace(SMALL, fusion=fusion))
+    scenes = [near_third_scene(), curve_scene(-30.0, 6.0, far=False, name="b"), curve_scene(60.0, 12.0)]
+    crop = SMALL.crop()
+
+    def sample(scene: Scene, slots: int) -> Sample:
+        return make_sample(scene, Window(scene.name, NOW, 0), max_agents=slots, vector_map=crop)
+
+    alone = net.predict(collate_samples([sample(scenes[0], 3)]))
+    together = net.predict(collate_samples([sample(s, 8) for s in scenes]))  # 5 more padded slots
+    torch.testing.assert_close(together.trajs[:1], alone.trajs, atol=1e-5, rtol=0)
+    torch.testing.assert_close(together.probs[:1], alone.probs, atol=1e-5, rtol=0)
+
+
+def test_a_checkpoint_is_evaluated_on_the_agent_slots_it_was_trained_with(
+    make_checkpoint: Callable[..., Path],
+) -> None:
+    """``evaluate`` (so ``bevtraj evaluate --checkpoint``, which passes no ``max_agents``) cuts an
+    HD-map checkpoint's windows with its ``data.max_agents``, as the demo and the training do, not
+    with ``MAX_AGENTS``: the model attends to every agent in range, so a third agent 20 m away,
+    which a 2-slot window leaves out, changes its predictions. (The demo's HD-map checkpoint,
+    trained on 16 slots, scored minFDE1 16.26 through the demo and 14.74 through the CLI on 32.)"""
+    from tests.eval.test_evaluate import MemorySource
+
+    from bevtraj.eval.evaluate import evaluate
+    from bevtraj.train.predictor import CheckpointPredictor
+
+    small = ("hdmap.hidden_dim=16", "hdmap.ffn_dim=16", "hdmap.max_polylines=16")
+    predictor = CheckpointPredictor(make_checkpoint("architecture=hdmap", "data.max_agents=2", *small))
+    assert predictor.max_agents == 2
+    source = MemorySource([near_third_scene()], keyframes_only=False)
+
+    def score(**kw: int) -> dict[str, float]:
+        return evaluate(predictor, source, "all", ("paper",), progress=False, **kw)["protocols"]["paper"]
+
+    default, trained = score(), score(max_agents=2)
+    assert default == trained
+    assert score(max_agents=32) != trained  # the test can tell the two apart
 
 
 def test_nan_points_are_ignored_and_counted() -> None:

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
-from bevtraj.conventions import FUTURE_STEPS, MAX_AGENTS, NUSCENES_EVAL_STEPS
+from bevtraj.conventions import FUTURE_STEPS, NUSCENES_EVAL_STEPS
 from bevtraj.data.collate import collate_samples
 from bevtraj.data.dataset import WindowDataset
 from bevtraj.data.schema import DataError
@@ -34,7 +34,7 @@ from bevtraj.eval.metrics import (
     nuscenes_metrics_per_agent,
     paper_metrics_per_agent,
 )
-from bevtraj.prediction import Predictor
+from bevtraj.prediction import Predictor, agent_slots
 from bevtraj.progress import progress as progress_bar
 
 PROTOCOLS: tuple[str, ...] = ("paper", "nuscenes", "av2")
@@ -56,7 +56,7 @@ def evaluate(
     batch_size: int = 32,
     progress: bool = True,
     *,
-    max_agents: int = MAX_AGENTS,
+    max_agents: int | None = None,
     num_workers: int = 0,
     device: str | torch.device = "cpu",
     ego_targets: bool = False,
@@ -73,7 +73,8 @@ def evaluate(
         protocols: Any of ``paper``, ``nuscenes``, ``av2``.
         batch_size: Windows per batch.
         progress: Show progress bars (index build and windows).
-        max_agents: Agent slots per sample.
+        max_agents: Agent slots per sample (None: the predictor's own ``max_agents``, a
+            checkpoint's ``data.max_agents``, else ``MAX_AGENTS``; :func:`~bevtraj.prediction.agent_slots`).
         num_workers: DataLoader workers.
         device: Where the batches go before ``predict``.
         ego_targets: Also predict the ego at every frame (see the module docstring).
@@ -98,7 +99,7 @@ def evaluate(
     dataset = WindowDataset(
         source,
         split,
-        max_agents=max_agents,
+        max_agents=agent_slots(predictor, max_agents),
         sensors=sensors,
         progress=progress,
         require=require,

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from bevtraj.conventions import MAX_AGENTS, AgentType
+from bevtraj.conventions import AgentType
 from bevtraj.data.schema import DataError, Scene
 from bevtraj.data.sources.base import Source
 from bevtraj.data.tracker_output import TrackerOutput
@@ -120,7 +120,7 @@ def evaluate_scenes(
     tracks: str | Path | None = None,
     tracking: TrackingErrorModel | None = None,
     batch_size: int = 32,
-    max_agents: int = MAX_AGENTS,
+    max_agents: int | None = None,
     device: str | torch.device = "cpu",
     progress: bool = True,
 ) -> dict[str, Any]:
@@ -135,7 +135,7 @@ def evaluate_scenes(
         tracks: A tracker's output (:mod:`bevtraj.data.tracker_output`) for the perceived row.
         tracking: The sim's tracking-error parameters (default :class:`TrackingErrorModel`).
         batch_size: Windows per forward.
-        max_agents: Agent slots per window.
+        max_agents: Agent slots per window (None: the predictor's own, as in ``evaluate``).
         device: Where the batches go.
         progress: Show progress bars.
 

@@ -23,13 +23,13 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from bevtraj.conventions import BEV_RANGE_M, FUTURE_STEPS, MAX_AGENTS, AgentType
+from bevtraj.conventions import BEV_RANGE_M, FUTURE_STEPS, AgentType
 from bevtraj.data.collate import collate_samples
 from bevtraj.data.schema import DataError, Scene, Window
 from bevtraj.data.sources.base import Source
 from bevtraj.data.windows import make_sample
 from bevtraj.geometry import SE2, se2_apply
-from bevtraj.prediction import Predictor
+from bevtraj.prediction import Predictor, agent_slots
 from bevtraj.typing import NDArray
 
 View = Callable[[Scene], Scene]
@@ -166,7 +166,7 @@ def predict_frames(
     *,
     selection: ActorSelection | None = None,
     batch_size: int = 32,
-    max_agents: int = MAX_AGENTS,
+    max_agents: int | None = None,
     device: str | torch.device = "cpu",
     progress: bool = True,
 ) -> tuple[dict[str, list[FramePrediction]], list[str]]:
@@ -180,7 +180,8 @@ def predict_frames(
         views: View name -> scene transform (e.g. ``{"gt_hist": lambda s: s}``).
         selection: Which agents are actors (default :class:`ActorSelection`).
         batch_size: Windows per forward.
-        max_agents: Agent slots per window.
+        max_agents: Agent slots per window (None: the predictor's own,
+            :func:`~bevtraj.prediction.agent_slots`).
         device: Where the batches go.
         progress: Show a progress bar over the scenes.
 
@@ -190,6 +191,7 @@ def predict_frames(
     """
     sel = selection or ActorSelection()
     sensors = bool(getattr(predictor, "uses_sensors", True))
+    slots = agent_slots(predictor, max_agents)
     out: dict[str, list[FramePrediction]] = {name: [] for name in views}
     skipped: list[str] = []
     names = source.scene_names(split)
@@ -202,7 +204,7 @@ def predict_frames(
             for view_name, view in views.items():
                 seen = view(scene)
                 out[view_name] += _predict_scene(
-                    predictor, seen, truths, sel, sensors, batch_size, max_agents, device
+                    predictor, seen, truths, sel, sensors, batch_size, slots, device
                 )
         except DataError as err:
             skipped.append(str(err))

@@ -47,6 +47,8 @@ class CheckpointPredictor:
             for the ``labels`` / ``precomputed`` BEV modes).
         sensor_inputs: The inputs the model reads at "now" (windows without them are selected out).
         vector_map: The vector-map crop the windows must carry (the ``hdmap`` architecture), or None.
+        max_agents: Agent slots N of its windows: the ``data.max_agents`` it was trained with
+            (``evaluate`` cuts its windows so; the HD-map baseline attends to every agent in range).
         global_step: Optimizer steps of the checkpoint.
 
     Raises:
@@ -69,6 +71,7 @@ class CheckpointPredictor:
         self.uses_sensors = self.config.uses_sensors
         self.sensor_inputs = model_inputs(self.config)
         self.vector_map = self.config.vector_map
+        self.max_agents = self.config.data.max_agents
         self.global_step = int(checkpoint.get("global_step", 0))
 
     @property
