@@ -18,7 +18,9 @@ import torch
 from bevtraj.train.predictor import CheckpointPredictor
 
 
-def load(checkpoint: str | Path, device: str | torch.device = "cpu") -> CheckpointPredictor:
+def load(
+    checkpoint: str | Path, device: str | torch.device = "cpu", top_mode: str | None = None
+) -> CheckpointPredictor:
     """Load a ``bevtraj train`` checkpoint as a predictor.
 
     The model is rebuilt from the configuration stored in the checkpoint, so nothing else is needed.
@@ -26,6 +28,8 @@ def load(checkpoint: str | Path, device: str | torch.device = "cpu") -> Checkpoi
     Args:
         checkpoint: The ``.ckpt`` file (e.g. ``runs/tiny/checkpoints/best.ckpt``).
         device: Where the model runs (``"cpu"``, ``"cuda"``, ``"cuda:1"``); outputs come back on the CPU.
+        top_mode: ``"probability"`` or ``"expected_fde"``: which mode carries the highest probability
+            (``model.top_mode``, docs/training.md); None keeps the checkpoint's.
 
     Returns:
         A :class:`~bevtraj.train.predictor.CheckpointPredictor` with ``predict(batch)``,
@@ -35,4 +39,4 @@ def load(checkpoint: str | Path, device: str | torch.device = "cpu") -> Checkpoi
         bevtraj.train.checkpoint.CheckpointError: Missing, truncated or foreign file, or weights that
             do not fit the model of its configuration (a ``ValueError``; the message names the file).
     """
-    return CheckpointPredictor(checkpoint, device)
+    return CheckpointPredictor(checkpoint, device, top_mode)

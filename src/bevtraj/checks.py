@@ -45,6 +45,20 @@ def positive_float(text: str) -> float:
     return value
 
 
+def add_top_mode_argument(parser: argparse.ArgumentParser) -> None:
+    """``--top-mode`` of the commands that load a checkpoint (default: its ``model.top_mode``)."""
+    from bevtraj.nn.top_mode import TOP_MODES
+
+    parser.add_argument(
+        "--top-mode",
+        choices=TOP_MODES,
+        default=None,
+        help="which mode of a checkpoint carries the highest probability: the classifier's argmax "
+        "(probability) or the mode of least expected final displacement (expected_fde); default: "
+        "the checkpoint's model.top_mode",
+    )
+
+
 def device(text: str) -> str:
     """An argparse type: a torch device this machine has (``cpu``, ``cuda``, ``cuda:1``, ``mps``)."""
     try:

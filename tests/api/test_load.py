@@ -144,3 +144,21 @@ def test_written_checkpoint_reloads_the_same_model(toy_scene: Scene, tmp_path: P
         expected = model(batch)
     torch.testing.assert_close(predictor.predict(batch).trajs, expected.trajs)
     assert predictor.global_step == 0 and predictor.config.model.use_bev is False
+
+
+def test_top_mode_override_re_ranks_the_same_modes(
+    make_checkpoint: Callable[..., Path], toy_scene: Scene
+) -> None:
+    from bevtraj.nn.top_mode import least_risk_mode
+
+    ckpt = make_checkpoint("model.use_bev=false")
+    default = bevtraj.load(ckpt)
+    assert default.config.model.top_mode == "expected_fde"  # the tiny preset's
+    by_prob = bevtraj.load(ckpt, top_mode="probability").predict_scene(toy_scene, 40)
+    ranked = default.predict_scene(toy_scene, 40)
+    torch.testing.assert_close(ranked.trajs, by_prob.trajs)  # the same weights, the same modes
+    chosen = least_risk_mode(by_prob.trajs[:, :, -1, :2], by_prob.probs)
+    assert torch.equal(ranked.probs.argmax(1), chosen)
+    torch.testing.assert_close(ranked.probs.sort(1).values, by_prob.probs.sort(1).values)
+    with pytest.raises(ValueError, match="top_mode"):
+        bevtraj.load(ckpt, top_mode="median")

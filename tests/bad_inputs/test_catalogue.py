@@ -71,6 +71,20 @@ COMMAND_LINE = [
     case("evaluate-device-cuda-index", f"{SN} --device cuda:7", "--device", "cuda:7: CUDA", early=True),
     case("evaluate-device-meta", f"{SN} --device meta", "--device", "'meta'", "not supported", early=True),
     case("evaluate-protocol", f"{SN} --protocol bogus", "--protocol", "invalid choice: 'bogus'", early=True),
+    case(
+        "evaluate-top-mode-bogus",
+        f"{SN} --top-mode median",
+        "--top-mode",
+        "invalid choice: 'median'",
+        early=True,
+    ),
+    case(
+        "evaluate-top-mode-without-checkpoint",
+        f"{SN} --top-mode probability",
+        "--top-mode",
+        "--checkpoint",
+        early=True,
+    ),
     case("evaluate-source", f"{EVAL} bogus", "--source", "invalid choice: 'bogus'", early=True),
     case("evaluate-unknown-model", f"{SN.replace('cv', 'xx')}", "unknown --model 'xx'", early=True),
     case(

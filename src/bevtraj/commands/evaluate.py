@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from bevtraj.baselines import CTRV, ConstantVelocity, LaneFollowing
-from bevtraj.checks import check_output_file, device, int_at_least
+from bevtraj.checks import add_top_mode_argument, check_output_file, device, int_at_least
 from bevtraj.data.sources.base import make_source, parse_source_options, source_names
 from bevtraj.errors import InputError
 from bevtraj.prediction import Predictor
@@ -37,7 +37,7 @@ def _checkpoint_predictor(args: argparse.Namespace) -> Predictor:
 
     if args.checkpoint is None:
         raise InputError("--model checkpoint needs --checkpoint CKPT")
-    return CheckpointPredictor(args.checkpoint, args.device)
+    return CheckpointPredictor(args.checkpoint, args.device, args.top_mode)
 
 
 TRAINED_BASELINES: tuple[str, ...] = ("mlp", "hdmap")
@@ -52,7 +52,7 @@ def _trained_baseline(name: str) -> PredictorFactory:
 
         if args.checkpoint is None:
             raise InputError(f"--model {name} needs --checkpoint CKPT (a run of 'bevtraj train {name}')")
-        predictor = CheckpointPredictor(args.checkpoint, args.device)
+        predictor = CheckpointPredictor(args.checkpoint, args.device, args.top_mode)
         check_architecture(predictor, name, args.checkpoint)
         return predictor
 
@@ -140,6 +140,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser.add_argument(
         "--num-workers", type=int_at_least(0), default=0, metavar="N", help="data loader workers"
     )
+    add_top_mode_argument(parser)
     parser.add_argument("--device", type=device, default="cpu", help="torch device (cpu, cuda, cuda:1 ...)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     parser.set_defaults(func=run)
@@ -157,6 +158,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.json is not None:
         check_output_file(args.json, "--json")
+    if args.top_mode is not None and args.checkpoint is None:
+        raise InputError("--top-mode re-ranks a checkpoint's modes: give --checkpoint CKPT")
     source_options: dict[str, Any] = {}
     predictor: Predictor | None = None
     if args.checkpoint is not None:
@@ -164,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
 
         config = None
         if args.model in (None, "checkpoint", *TRAINED_BASELINES):  # read it once: model and data
-            trained = CheckpointPredictor(args.checkpoint, args.device)
+            trained = CheckpointPredictor(args.checkpoint, args.device, args.top_mode)
             if args.model in TRAINED_BASELINES:
                 check_architecture(trained, args.model, args.checkpoint)
             predictor, config = trained, trained.config

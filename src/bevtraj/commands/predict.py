@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from bevtraj.checks import check_output_file, device, int_at_least
+from bevtraj.checks import add_top_mode_argument, check_output_file, device, int_at_least
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -32,6 +32,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser.add_argument(
         "--max-samples", type=int_at_least(1), default=None, metavar="N", help="only the first N windows"
     )
+    add_top_mode_argument(parser)
     parser.add_argument("--device", type=device, default="cpu", help="torch device (cpu, cuda, cuda:1 ...)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(func=run)
@@ -42,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     from bevtraj.train.predictor import CheckpointPredictor, dataset_for, write_predictions
 
     check_output_file(args.out, "--out", (".npz",))
-    predictor = CheckpointPredictor(args.checkpoint, args.device)
+    predictor = CheckpointPredictor(args.checkpoint, args.device, args.top_mode)
     dataset, source, split = dataset_for(predictor, args.source, args.root, args.split, args.max_samples)
     count = write_predictions(
         predictor,

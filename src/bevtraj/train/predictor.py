@@ -23,6 +23,7 @@ from bevtraj.data.inputs import BEV_LABELS, describe, inputs_at, keep_sensor_inp
 from bevtraj.data.schema import Batch, DataError, Sample, Scene
 from bevtraj.data.sources.base import Source, make_source
 from bevtraj.data.windows import make_sample, windows_at
+from bevtraj.nn.top_mode import check_top_mode
 from bevtraj.prediction import Prediction, Predictor, WorldPrediction, concat_predictions, in_world
 from bevtraj.progress import progress as progress_bar
 from bevtraj.train.checkpoint import CheckpointError, atomic_write_bytes, checkpoint_config, read_checkpoint
@@ -39,6 +40,8 @@ class CheckpointPredictor:
     Args:
         path: The ``.ckpt`` file (e.g. ``runs/tiny/checkpoints/best.ckpt``).
         device: Where the model runs; batches are moved there, outputs come back on the CPU.
+        top_mode: Which mode carries the highest probability (``model.top_mode``,
+            :mod:`bevtraj.nn.top_mode`); None keeps the checkpoint's.
 
     Attributes:
         config: The experiment configuration the checkpoint was trained with.
@@ -56,14 +59,20 @@ class CheckpointPredictor:
             model its configuration builds.
     """
 
-    def __init__(self, path: str | Path, device: str | torch.device = "cpu") -> None:
+    def __init__(
+        self, path: str | Path, device: str | torch.device = "cpu", top_mode: str | None = None
+    ) -> None:
         self.path = Path(path)
+        if top_mode is not None:
+            check_top_mode(top_mode)  # before the checkpoint is read
         checkpoint = read_checkpoint(self.path)
         try:
             stored = checkpoint_config(checkpoint, self.path)
             self.config: ExperimentConfig = from_dict(stored, str(self.path))
         except ConfigError as err:
             raise CheckpointError(f"checkpoint {self.path}: its stored config is unusable ({err})") from err
+        if top_mode is not None:
+            self.config.model.top_mode = top_mode  # an eval-mode rule: the weights are the same
         self.device = torch.device(device)
         self.model = build_model(self.config)
         self.model.load_state_dict(model_weights(checkpoint, self.model.state_dict(), self.path))
