@@ -125,7 +125,9 @@ def test_labels_follow_visibility_and_sensors_see_everything(tiny_world) -> None
     assert not (lab.valid & ~tr.valid).any()
     assert lab.valid[tr.ego].all()
     assert (tr.valid & ~lab.valid).sum() > 0.1 * tr.valid.sum()  # visibility really drops steps
+    returns = vis.lidar_returns(tr, w.scenery.boxes, w.config.sensors)
     seen = vis.lidar_visible(tr, w.scenery.boxes, w.config.sensors)
+    np.testing.assert_array_equal(seen, returns >= VIS_MIN_RETURNS)
     np.testing.assert_array_equal(lab.valid[seen], True)
     t = w.config.sensor_steps()[0]
     hidden = np.flatnonzero(tr.valid[:, t] & ~lab.valid[:, t])

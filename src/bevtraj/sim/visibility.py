@@ -80,8 +80,9 @@ def _entry_exit(
     return np.where((t_out > t_in) & (t_in > 0), t_in, np.inf), t_out
 
 
-def visible_boxes(origin: NDArrayF, boxes: Boxes, targets: NDArrayB, cfg: SensorConfig) -> NDArrayB:
-    """Which ``targets`` among ``boxes`` a LiDAR at ``origin`` would hit (see the module docstring).
+def box_returns(origin: NDArrayF, boxes: Boxes, targets: NDArrayB, cfg: SensorConfig) -> NDArrayF:
+    """How many returns (beam x azimuth bin) a LiDAR at ``origin`` would put on each of ``targets``
+    among ``boxes`` (see the module docstring).
 
     Args:
         origin: (2,) world x, y of the LiDAR (at height ``cfg.lidar_height_m``).
@@ -90,9 +91,9 @@ def visible_boxes(origin: NDArrayF, boxes: Boxes, targets: NDArrayB, cfg: Sensor
         cfg: The LiDAR's height, beam elevations and range.
 
     Returns:
-        (B,) bool, True for targets with at least ``VIS_MIN_RETURNS`` returns within range.
+        (B,) returns within range (0 for the other boxes).
     """
-    out = np.zeros(len(boxes), dtype=bool)
+    out = np.zeros(len(boxes), dtype=np.float64)
     occl = boxes.z[:, 0] <= VIS_MAX_OCCLUDER_BOTTOM_M
     rel = boxes.center - origin
     reach = np.linalg.norm(rel, axis=1) - np.linalg.norm(boxes.half, axis=1)
@@ -133,13 +134,18 @@ def visible_boxes(origin: NDArrayF, boxes: Boxes, targets: NDArrayB, cfg: Sensor
     low = np.maximum(np.maximum(prev, bottom), -_SLOPE_CLIP)
     beams = np.searchsorted(slopes, top, side="right") - np.searchsorted(slopes, low, side="right")
     beams = np.where((t_in <= cfg.lidar_max_range_m) & targets[keep][pb], np.maximum(beams, 0), 0)
-    returns = np.bincount(pb, weights=beams, minlength=len(keep))
-    out[keep] = returns >= VIS_MIN_RETURNS
+    out[keep] = np.bincount(pb, weights=beams, minlength=len(keep))
     return out
 
 
-def lidar_visible(tracks: Tracks, static: Boxes, cfg: SensorConfig) -> NDArrayB:
-    """(A, T) bool: the agent exists and the ego's LiDAR would hit it at that step (ego: False).
+def visible_boxes(origin: NDArrayF, boxes: Boxes, targets: NDArrayB, cfg: SensorConfig) -> NDArrayB:
+    """(B,) bool, True for ``targets`` with at least ``VIS_MIN_RETURNS`` returns (:func:`box_returns`)."""
+    return box_returns(origin, boxes, targets, cfg) >= VIS_MIN_RETURNS
+
+
+def lidar_returns(tracks: Tracks, static: Boxes, cfg: SensorConfig) -> NDArrayF:
+    """(A, T) returns the ego's LiDAR would put on each agent's box at each step (0 where the agent
+    does not exist; ego: 0).
 
     Args:
         tracks: The true tracks.
@@ -147,7 +153,7 @@ def lidar_visible(tracks: Tracks, static: Boxes, cfg: SensorConfig) -> NDArrayB:
         cfg: The sensor rig (LiDAR height, elevations, range).
     """
     a, t_steps = tracks.valid.shape
-    out = np.zeros((a, t_steps), dtype=bool)
+    out = np.zeros((a, t_steps), dtype=np.float64)
     e = tracks.ego
     for t in range(t_steps):
         agents = tracks.boxes_at(t)
@@ -161,9 +167,19 @@ def lidar_visible(tracks: Tracks, static: Boxes, cfg: SensorConfig) -> NDArrayB:
         both = Boxes.concat([static, agents])
         targets = np.zeros(len(both), dtype=bool)
         targets[len(static) :] = True
-        seen = visible_boxes(origin, both, targets, cfg)
-        out[agents.instance, t] = seen[len(static) :]
+        out[agents.instance, t] = box_returns(origin, both, targets, cfg)[len(static) :]
     return out
+
+
+def lidar_visible(tracks: Tracks, static: Boxes, cfg: SensorConfig) -> NDArrayB:
+    """(A, T) bool: the agent exists and the ego's LiDAR would hit it at that step (ego: False).
+
+    Args:
+        tracks: The true tracks.
+        static: The scenery's boxes (buildings, walls, vegetation, cones, barriers).
+        cfg: The sensor rig (LiDAR height, elevations, range).
+    """
+    return lidar_returns(tracks, static, cfg) >= VIS_MIN_RETURNS
 
 
 def fill_gaps(visible: NDArrayB, exists: NDArrayB, max_gap: int) -> NDArrayB:
@@ -250,8 +266,8 @@ def annotate(tracks: Tracks, static: Boxes, config: WorldConfig) -> Labels:
     """
     exists = tracks.valid
     if config.visibility_labels:
-        seen = lidar_visible(tracks, static, config.sensors)
-        annotated = fill_gaps(seen, exists, VIS_GAP_STEPS)
+        returns = lidar_returns(tracks, static, config.sensors)
+        annotated = fill_gaps(returns >= VIS_MIN_RETURNS, exists, VIS_GAP_STEPS)
     else:
         annotated = exists.copy()
     annotated[tracks.ego] = exists[tracks.ego]
