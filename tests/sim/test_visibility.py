@@ -12,9 +12,10 @@ from bevtraj.data.sources.sim import select_windows, world_scene
 from bevtraj.sim import visibility as vis
 from bevtraj.sim.config import SensorConfig, WorldConfig
 from bevtraj.sim.lidar import render_sweep
-from bevtraj.sim.parameters import VIS_GAP_STEPS, VIS_MIN_RETURNS
+from bevtraj.sim.parameters import VIS_GAP_STEPS, VIS_MIN_RETURNS, VIS_MIN_VEHICLE_TRACK_RETURNS
 from bevtraj.sim.raster import Material
 from bevtraj.sim.scenery import Boxes
+from bevtraj.sim.traffic import Tracks
 from bevtraj.sim.world import _rng, build_world
 
 CLEAN_RIG = SensorConfig(
@@ -82,6 +83,42 @@ def test_visibility_agrees_with_ray_cast_lidar() -> None:
     assert agree >= 0.95, table
 
 
+def test_labelled_tracks_by_hand() -> None:
+    # A vehicle is labelled at all only if some step reached VIS_MIN_VEHICLE_TRACK_RETURNS returns;
+    # other types keep the per-step rule alone.
+    n = VIS_MIN_VEHICLE_TRACK_RETURNS
+    returns = np.array([[0, n - 1, 3], [0, n, 0], [2, 2, 2], [2, 0, 0]], dtype=np.float64)
+    types = np.array([AgentType.VEHICLE, AgentType.VEHICLE, AgentType.PEDESTRIAN, AgentType.OTHER])
+    np.testing.assert_array_equal(vis.labelled_tracks(returns, types), [False, True, True, True])
+
+
+def test_far_thinly_hit_parked_car_is_not_labelled() -> None:
+    # Ego at the origin, a parked car 10 m ahead broadside, one 62 m away end-on (one beam, a few
+    # bins: visible at every step, never enough returns for its shape) and a pedestrian 40 m away
+    # (as few returns, but labelled: small agents keep the per-step rule).
+    rows = [(0.0, 0.0), (0.0, 10.0), (62.0, 0.0), (0.0, -40.0)]
+    cfg = WorldConfig.preset("tiny").with_updates(sensors=CLEAN_RIG)
+    t = cfg.num_steps
+    tracks = Tracks(
+        types=np.array([AgentType.VEHICLE, AgentType.VEHICLE, AgentType.VEHICLE, AgentType.PEDESTRIAN]),
+        sizes=np.array([[4.6, 1.9, 1.6], [4.6, 1.9, 1.5], [4.6, 1.9, 1.5], [0.6, 0.6, 1.75]]),
+        positions=np.repeat(np.asarray(rows, dtype=np.float64)[:, None], t, axis=1),
+        headings=np.zeros((4, t)),
+        valid=np.ones((4, t), dtype=bool),
+        ego=0,
+        parked=np.array([False, True, True, False]),
+        heavy=False,
+    )
+    no_scenery = Boxes.empty()
+    returns = vis.lidar_returns(tracks, no_scenery, CLEAN_RIG)
+    assert returns[1].min() >= VIS_MIN_VEHICLE_TRACK_RETURNS
+    assert VIS_MIN_RETURNS <= returns[2].min() and returns[2].max() < VIS_MIN_VEHICLE_TRACK_RETURNS
+    assert VIS_MIN_RETURNS <= returns[3].min() and returns[3].max() < VIS_MIN_VEHICLE_TRACK_RETURNS
+    valid = vis.annotate(tracks, no_scenery, cfg).valid
+    np.testing.assert_array_equal(valid.all(axis=1), [True, True, False, True])
+    assert not valid[2].any()
+
+
 def test_fill_gaps_by_hand() -> None:
     visible = np.array([[0, 1, 0, 0, 1, 0, 0, 0, 1, 0], [1, 0, 1, 0, 0, 0, 0, 0, 0, 1]], dtype=bool)
     exists = np.ones_like(visible)
@@ -126,9 +163,14 @@ def test_labels_follow_visibility_and_sensors_see_everything(tiny_world) -> None
     assert lab.valid[tr.ego].all()
     assert (tr.valid & ~lab.valid).sum() > 0.1 * tr.valid.sum()  # visibility really drops steps
     returns = vis.lidar_returns(tr, w.scenery.boxes, w.config.sensors)
-    seen = vis.lidar_visible(tr, w.scenery.boxes, w.config.sensors)
-    np.testing.assert_array_equal(seen, returns >= VIS_MIN_RETURNS)
+    np.testing.assert_array_equal(
+        vis.lidar_visible(tr, w.scenery.boxes, w.config.sensors), returns >= VIS_MIN_RETURNS
+    )
+    labelled = vis.labelled_tracks(returns, tr.types)
+    labelled[tr.ego] = True
+    seen = (returns >= VIS_MIN_RETURNS) & labelled[:, None]
     np.testing.assert_array_equal(lab.valid[seen], True)
+    assert not lab.valid[~labelled].any()
     t = w.config.sensor_steps()[0]
     hidden = np.flatnonzero(tr.valid[:, t] & ~lab.valid[:, t])
     assert len(hidden) and set(hidden) <= set(w.boxes_at(t).instance.tolist())  # still rendered

@@ -442,7 +442,7 @@ point count of a real nuScenes sweep (0.2 deg would give 1.8 times as many point
 PARKING_WIDTH_M = 2.4
 """Asphalt strip between the outer lane and the curb (parked cars stand there)."""
 
-GENERATOR_VERSION = "sim-5"
+GENERATOR_VERSION = "sim-6"
 """Bumped whenever generation changes, so stale caches are never reused."""
 
 

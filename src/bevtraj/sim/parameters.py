@@ -141,6 +141,18 @@ two rather than one). With ``VIS_GAP_STEPS`` tuned on 12 demo scenes of the popu
 (``sim-4``: parked rows, crowds, road works) to nuScenes-mini's full 2 s pasts, full 6 s futures,
 track completeness and whole-log tracks (the gap retuned for ``sim-5``); retune when the world's
 agents change."""
+VIS_MIN_VEHICLE_TRACK_RETURNS = 20
+"""A vehicle is labelled at all only when at some step the LiDAR put at least this many returns on its
+box (``sim-6``): nuScenes' annotators label a box "as long as you can be reasonably sure you know the
+location and shape", which a car's length, width and heading need an outline of points for, so far or
+mostly hidden cars with a few returns in every sweep go unlabelled (pedestrians, cyclists, cones and
+barriers are small, of known shape, and keep the per-step rule alone). On the 24 demo scenes of
+``benchmarks/world_realism.py`` the never-moving vehicle tracks fell from 75.3 % to 67.7 % against
+nuScenes-mini's 65.5 % (71.9 to 64.6 % on seeds 24-47; 16 returns gave 69.0 %, 20-30 all 67.6-67.8 %),
+with full 2 s pasts 91.6 % against 88.8 % (91.5 before) and every other row as before; a minimum
+per step that grows with range (2 + 0.5-2 per m beyond 30-40 m) cut full 6 s futures to 50-55 %
+against 65 % and left the share at 72-73 %, and one rule for every type removed too many
+pedestrians (track completeness +5 pp)."""
 VIS_GAP_STEPS = 30
 """Annotators keep a track through an occlusion of at most this many 10 Hz steps (3 s; ``sim-5``,
 from 2 s: on 48 demo scenes of the straighter roads the full 6 s futures near the ego were 60 %

@@ -17,7 +17,13 @@ does the same on its true tracks, after traffic is simulated (it works for whate
    least ``VIS_MIN_RETURNS`` returns over its bins.
 2. **Hysteresis** (:func:`fill_gaps`): annotators keep a track through brief occlusions, so a run
    of at most ``VIS_GAP_STEPS`` invisible steps between two visible ones stays annotated.
-3. **2 Hz labelling** (optional, :func:`keyframe_labels`): ground truth kept only at every 5th step
+3. **Labelled at all** (:func:`labelled_tracks`, ``sim-6``): a vehicle is annotated only when at
+   some step its box had at least ``VIS_MIN_VEHICLE_TRACK_RETURNS`` returns, enough to be sure of
+   a car's location and shape (nuScenes' rule); a far or mostly hidden parked car that only ever
+   shows a few returns is not labelled, as in nuScenes. Without it 75 % of the world's vehicle
+   tracks never moved against nuScenes-mini's 65.5 % (21 % never came within 50 m of the ego,
+   against 7 %); with it 67.7 % (see ``parameters``).
+4. **2 Hz labelling** (optional, :func:`keyframe_labels`): ground truth kept only at every 5th step
    (the keyframes, aligned to the sensor frames) and linearly interpolated in between, valid only
    from the first to the last annotated keyframe of each run of consecutive annotated keyframes
    (as ScenarioNet's nuScenes conversion does).
@@ -31,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bevtraj.conventions import KEYFRAME_STRIDE
+from bevtraj.conventions import KEYFRAME_STRIDE, AgentType
 from bevtraj.geometry import wrap_angle
 from bevtraj.sim.config import SensorConfig, WorldConfig
 from bevtraj.sim.lidar import LIDAR_MOUNT, beam_slopes
@@ -40,6 +46,7 @@ from bevtraj.sim.parameters import (
     VIS_GAP_STEPS,
     VIS_MAX_OCCLUDER_BOTTOM_M,
     VIS_MIN_RETURNS,
+    VIS_MIN_VEHICLE_TRACK_RETURNS,
 )
 from bevtraj.sim.raycast import columns_for, footprint_slab
 from bevtraj.sim.scenery import Boxes
@@ -182,6 +189,21 @@ def lidar_visible(tracks: Tracks, static: Boxes, cfg: SensorConfig) -> NDArrayB:
     return lidar_returns(tracks, static, cfg) >= VIS_MIN_RETURNS
 
 
+def labelled_tracks(returns: NDArrayF, types: NDArrayI) -> NDArrayB:
+    """(A,) bool: the agents the annotators label at all (see the module docstring).
+
+    Args:
+        returns: (A, T) LiDAR returns per agent and step (:func:`lidar_returns`).
+        types: (A,) ``AgentType`` of every agent.
+
+    Returns:
+        False for vehicles whose box never had ``VIS_MIN_VEHICLE_TRACK_RETURNS`` returns; True else.
+    """
+    if not returns.shape[1]:
+        return np.ones(len(types), dtype=bool)
+    return (types != AgentType.VEHICLE) | (returns.max(axis=1) >= VIS_MIN_VEHICLE_TRACK_RETURNS)
+
+
 def fill_gaps(visible: NDArrayB, exists: NDArrayB, max_gap: int) -> NDArrayB:
     """Hysteresis: invisible runs of at most ``max_gap`` steps between two visible steps become visible.
 
@@ -268,6 +290,7 @@ def annotate(tracks: Tracks, static: Boxes, config: WorldConfig) -> Labels:
     if config.visibility_labels:
         returns = lidar_returns(tracks, static, config.sensors)
         annotated = fill_gaps(returns >= VIS_MIN_RETURNS, exists, VIS_GAP_STEPS)
+        annotated &= labelled_tracks(returns, tracks.types)[:, None]
     else:
         annotated = exists.copy()
     annotated[tracks.ego] = exists[tracks.ego]
