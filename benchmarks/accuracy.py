@@ -6,8 +6,8 @@ epoch of its frames, trains the plain MLP (6,000 steps of 32), the HD-map baseli
 BEVTraj (LiDAR + cameras, the pre-trained encoder kept fixed) for 1,500 steps of 16 each, with the
 demo's recipe, and BEVTraj on the ground-truth label raster as its BEV (the upper bound of what a
 perfect segmentation would give), then scores them beside constant velocity and CTRV on the held-out
-val split. Every budget is a number of optimizer steps, so a seed gives the same table on any
-machine. Writes results.md / results.json / learning curves under ``--out`` and prints the
+val split. Every budget is a number of optimizer steps, so a seed gives the same table on the same
+kind of CPU. Writes results.md / results.json / learning curves under ``--out`` and prints the
 measured ratios against the targets:
 
 * BEVTraj minFDE10 <= 0.25x constant velocity and <= 0.75x trajectory-only,

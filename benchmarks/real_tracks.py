@@ -260,7 +260,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     from bevtraj.errors import InputError
 
-    torch.set_num_threads(1)  # one thread: the same seed gives the same numbers on any machine
+    torch.set_num_threads(1)  # one thread: the same seed gives the same numbers on the same kind of CPU
     try:
         return run(args)
     except InputError as err:  # bad options or data: one line, as the command line does

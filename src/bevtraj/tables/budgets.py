@@ -2,7 +2,8 @@
 
 Every model of every table trains on the same embedded world with the same recipe (the packaged
 ``demo`` config) for exactly ``max_steps`` optimizer steps, with a learning-rate schedule sized to
-those steps (warm-up then cosine over ``max_steps``), so a seed reproduces a table on any machine.
+those steps (warm-up then cosine over ``max_steps``), so a seed reproduces a table on the same kind
+of CPU.
 ``train.max_time`` is switched off. The world's splits are generated once and shared.
 """
 
