@@ -59,7 +59,7 @@ def test_occlusion_by_hand() -> None:
             (0.0, -90.0, 2.3, 0.9, 1.5),  # 6 car out of range
         ]
     )
-    seen = vis.visible_boxes(np.zeros(2), boxes, np.ones(len(boxes), dtype=bool), CLEAN_RIG)
+    seen = vis.box_returns(np.zeros(2), boxes, np.ones(len(boxes), dtype=bool), CLEAN_RIG) >= VIS_MIN_RETURNS
     assert seen.tolist() == [True, False, True, True, True, True, False]
 
 
@@ -69,7 +69,7 @@ def test_visibility_agrees_with_ray_cast_lidar() -> None:
     table = np.zeros((2, 2), dtype=int)  # [visible, has >= VIS_MIN_RETURNS hits]
     for seed in (0, 1):
         w = build_world(seed, cfg)
-        seen = vis.lidar_visible(w.tracks, w.scenery.boxes, cfg.sensors)
+        seen = vis.lidar_returns(w.tracks, w.scenery.boxes, cfg.sensors) >= VIS_MIN_RETURNS
         for t in range(20, cfg.num_steps, 15):
             sweep = render_sweep(w.boxes_at(t), w.raster, w.ego_pose(t), cfg.sensors, _rng(0, 3, t), False)
             hits = np.bincount(sweep.instance[sweep.instance >= 0], minlength=len(w.tracks.types))
@@ -163,9 +163,6 @@ def test_labels_follow_visibility_and_sensors_see_everything(tiny_world) -> None
     assert lab.valid[tr.ego].all()
     assert (tr.valid & ~lab.valid).sum() > 0.1 * tr.valid.sum()  # visibility really drops steps
     returns = vis.lidar_returns(tr, w.scenery.boxes, w.config.sensors)
-    np.testing.assert_array_equal(
-        vis.lidar_visible(tr, w.scenery.boxes, w.config.sensors), returns >= VIS_MIN_RETURNS
-    )
     labelled = vis.labelled_tracks(returns, tr.types)
     labelled[tr.ego] = True
     seen = (returns >= VIS_MIN_RETURNS) & labelled[:, None]

@@ -4,7 +4,7 @@ nuScenes labels exist only for boxes its LiDAR (or radar) hit, so an agent enter
 when it comes into view and leaves it when it drives out of range or behind a building. The world
 does the same on its true tracks, after traffic is simulated (it works for whatever agents exist):
 
-1. **Per-step visibility** (:func:`lidar_visible`, every 10 Hz step): an agent is visible when some
+1. **Per-step visibility** (:func:`lidar_returns`, every 10 Hz step): an agent is visible when some
    ray of the ego's LiDAR would hit its box. A polar depth buffer around the LiDAR, azimuth bins of
    ``VIS_AZIMUTH_BIN_DEG``, holds every (box, bin) pair of the occluders (static scenery plus every
    agent that exists at that step, the ego excluded) with the ray's horizontal entry distance into
@@ -145,11 +145,6 @@ def box_returns(origin: NDArrayF, boxes: Boxes, targets: NDArrayB, cfg: SensorCo
     return out
 
 
-def visible_boxes(origin: NDArrayF, boxes: Boxes, targets: NDArrayB, cfg: SensorConfig) -> NDArrayB:
-    """(B,) bool, True for ``targets`` with at least ``VIS_MIN_RETURNS`` returns (:func:`box_returns`)."""
-    return box_returns(origin, boxes, targets, cfg) >= VIS_MIN_RETURNS
-
-
 def lidar_returns(tracks: Tracks, static: Boxes, cfg: SensorConfig) -> NDArrayF:
     """(A, T) returns the ego's LiDAR would put on each agent's box at each step (0 where the agent
     does not exist; ego: 0).
@@ -176,17 +171,6 @@ def lidar_returns(tracks: Tracks, static: Boxes, cfg: SensorConfig) -> NDArrayF:
         targets[len(static) :] = True
         out[agents.instance, t] = box_returns(origin, both, targets, cfg)[len(static) :]
     return out
-
-
-def lidar_visible(tracks: Tracks, static: Boxes, cfg: SensorConfig) -> NDArrayB:
-    """(A, T) bool: the agent exists and the ego's LiDAR would hit it at that step (ego: False).
-
-    Args:
-        tracks: The true tracks.
-        static: The scenery's boxes (buildings, walls, vegetation, cones, barriers).
-        cfg: The sensor rig (LiDAR height, elevations, range).
-    """
-    return lidar_returns(tracks, static, cfg) >= VIS_MIN_RETURNS
 
 
 def labelled_tracks(returns: NDArrayF, types: NDArrayI) -> NDArrayB:
