@@ -2,12 +2,12 @@
 
 The wrapped model provides ``forward(batch) -> Prediction`` and ``loss(pred, batch) -> dict`` with
 a ``"total"`` entry (``bevtraj.model.bevtraj.BEVTraj`` and the MLP baseline do). The module adds
-AdamW, the per-step warm-up + cosine learning rate, loss logging, training diagnostics
-(:mod:`bevtraj.train.diagnostics`, under ``diag/``) and the paper's validation metrics on the target
-as exact epoch means, summed across processes (:class:`~bevtraj.train.val_metrics.PaperMetrics`).
-With ``freeze_sensor`` the model's sensor encoder stays in eval mode without gradients and its BEV is
-computed once per sensor frame (:class:`~bevtraj.train.bev_cache.FrozenBEVCache`).
-"""
+AdamW (fused where allowed, :mod:`bevtraj.train.optimizer`), the per-step warm-up + cosine learning
+rate, loss logging, training diagnostics (:mod:`bevtraj.train.diagnostics`, under ``diag/``) and
+the paper's validation metrics on the target as exact epoch means, summed across processes
+(:class:`~bevtraj.train.val_metrics.PaperMetrics`). With ``freeze_sensor`` the model's sensor
+encoder stays in eval mode without gradients and its BEV is computed once per sensor frame
+(:class:`~bevtraj.train.bev_cache.FrozenBEVCache`)."""
 
 from __future__ import annotations
 
@@ -30,6 +30,7 @@ from bevtraj.train.diagnostics import (
     mode_entropy,
     sigma_statistics,
 )
+from bevtraj.train.optimizer import adamw, mixed_precision
 from bevtraj.train.schedule import OptimConfig, WarmupCosine
 from bevtraj.train.val_metrics import PaperMetrics
 
@@ -105,11 +106,12 @@ class BEVTrajModule(pl.LightningModule):
         # The rate is set before every step by on_train_batch_start; the schedule itself is built
         # in on_train_start, once the loader length is known. (Asking for the length here would
         # set the train loader up before a resumed run restores its position.)
-        return torch.optim.AdamW(
-            [p for p in self.model.parameters() if p.requires_grad],
+        return adamw(
+            (p for p in self.model.parameters() if p.requires_grad),
             lr=self.optim.lr,
             betas=(self.optim.beta1, self.optim.beta2),
             weight_decay=self.optim.weight_decay,
+            allow_fused=not mixed_precision(self),
         )
 
     def on_train_start(self) -> None:

@@ -19,6 +19,7 @@ import torch
 
 from bevtraj.data.schema import Batch, DataError
 from bevtraj.model.sensor_encoder.seg_head import CLASS_NAMES, iou_counts, iou_from_counts, labels_to_grid
+from bevtraj.train.optimizer import adamw, mixed_precision
 from bevtraj.train.schedule import WarmupCosine
 
 if TYPE_CHECKING:
@@ -62,7 +63,12 @@ class SegmentationModule(pl.LightningModule):
         self._union: torch.Tensor | None = None
 
     def configure_optimizers(self) -> torch.optim.Optimizer:
-        return torch.optim.AdamW(self.model.parameters(), lr=self.cfg.lr, weight_decay=self.cfg.weight_decay)
+        return adamw(
+            self.model.parameters(),
+            lr=self.cfg.lr,
+            weight_decay=self.cfg.weight_decay,
+            allow_fused=not mixed_precision(self),
+        )
 
     def on_train_start(self) -> None:
         batches = self.trainer.num_training_batches
