@@ -10,10 +10,13 @@ from pathlib import Path
 
 import pytest
 
-from bevtraj.train.lightning_quiet import quiet_lightning
+from bevtraj.train.lightning_quiet import expect_eval_modules, quiet_lightning
+from bevtraj.train.module import BEVTrajModule
+from bevtraj.train.schedule import OptimConfig
 from bevtraj.train.trainer import fit
 
 from .standin import StandInModel
+from .test_bev_cache import SensorModel
 from .test_resume import config, data
 
 
@@ -71,3 +74,23 @@ def test_only_the_pytree_deprecation_warning_is_silenced() -> None:
         warnings.warn("`isinstance(treespec, LeafSpec)` is deprecated, use ...", FutureWarning, stacklevel=1)
         warnings.warn("something else is deprecated", FutureWarning, stacklevel=1)
     assert [str(w.message) for w in seen] == ["something else is deprecated"]
+
+
+def test_eval_mode_warning_is_silenced_only_for_the_expected_count() -> None:
+    message = "Found {} module(s) in eval mode at the start of training. This may lead to ..."
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        expect_eval_modules(5)
+        for n in (5, 6, 15):
+            warnings.warn(message.format(n), UserWarning, stacklevel=1)
+    assert [str(w.message) for w in seen] == [message.format(6), message.format(15)]
+    with pytest.raises(ValueError, match="positive count"):
+        expect_eval_modules(0)
+
+
+def test_frozen_modules_are_the_modules_lightning_finds_in_eval_mode() -> None:
+    module = BEVTrajModule(SensorModel(), OptimConfig(), freeze_sensor=True).train()
+    in_eval = [name for name, m in module.named_modules() if not m.training]  # as Lightning counts
+    assert in_eval and all(name.startswith("model.sensor_encoder") for name in in_eval)
+    assert module.frozen_modules == len(in_eval)
+    assert BEVTrajModule(SensorModel(), OptimConfig()).frozen_modules == 0

@@ -89,6 +89,11 @@ class BEVTrajModule(pl.LightningModule):
             self._frozen = encoder
             self.bev_cache = FrozenBEVCache(sensor_cache_frames)
 
+    @property
+    def frozen_modules(self) -> int:
+        """How many modules the frozen sensor encoder holds, itself included (0 when not frozen)."""
+        return 0 if self._frozen is None else sum(1 for _ in self._frozen.modules())
+
     def forward(self, batch: Batch) -> Prediction:
         if self.bev_cache is None or self._frozen is None:
             return self.model(batch)

@@ -49,7 +49,7 @@ from bevtraj.train.config import (
     to_yaml,
 )
 from bevtraj.train.datamodule import BEVTrajDataModule, build_datamodule
-from bevtraj.train.lightning_quiet import quiet_lightning
+from bevtraj.train.lightning_quiet import expect_eval_modules, quiet_lightning
 from bevtraj.train.module import MONITOR, BEVTrajModule, build_model
 
 LAST = "last"
@@ -349,6 +349,8 @@ def fit(
         sensor_cache_frames=cfg.train.sensor_cache_frames,
         diagnostics_every=cfg.train.diagnostics_every_n_steps,
     )
+    if module.frozen_modules:  # in eval mode on purpose: not worth Lightning's warning
+        expect_eval_modules(module.frozen_modules)
     trainer, best = build_trainer(cfg, callbacks, loggers)
     trainer.fit(module, datamodule=datamodule, ckpt_path=str(resume) if resume else None)
     last = cfg.checkpoint_dir() / f"{LAST}.ckpt"
