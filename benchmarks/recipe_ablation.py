@@ -5,7 +5,9 @@ recipe, not the sensor encoder, is under test, and that BEV costs no sensor work
 step budget; each row flips one switch of the tiny preset back to the paper's choice (or tries an
 alternative), and the first row is the paper's own structure and losses at the tiny sizes. Rows are
 scored on the held-out val split with the paper's columns; the table goes to ``--out``/results.md
-and the learning curves to learning_curves.csv / .png.
+and the learning curves to learning_curves.csv / .png. A row that differs from an earlier one only
+in eval-time settings (:data:`EVAL_ONLY`: the reported top mode) is not trained again: it scores
+that row's checkpoint with its own setting.
 
     .venv/bin/python benchmarks/recipe_ablation.py [--out DIR] [--rows 0,1] [key=value ...]
 """
@@ -54,6 +56,20 @@ ROWS: dict[str, tuple[str, ...]] = {
 }
 """Row label -> overrides on top of the demo config with the label-raster BEV."""
 
+EVAL_ONLY: tuple[str, ...] = ("model.top_mode",)
+"""Keys that training never reads (only the scoring does)."""
+
+
+def training_key(overrides: tuple[str, ...]) -> tuple[str, ...]:
+    """The overrides that change training: rows with the same key share one training run."""
+    return tuple(o for o in overrides if o.split("=", 1)[0] not in EVAL_ONLY)
+
+
+def eval_top_mode(overrides: tuple[str, ...]) -> str | None:
+    """The row's own ``model.top_mode`` (None: the config's)."""
+    values = [o.split("=", 1)[1] for o in overrides if o.split("=", 1)[0] == "model.top_mode"]
+    return values[-1] if values else None
+
 
 def main() -> int:
     formatter = argparse.RawDescriptionHelpFormatter
@@ -83,14 +99,24 @@ def main() -> int:
     scores: dict[str, dict[str, float]] = {}
     curves = {}
     timings = {}
+    trained: dict[tuple[str, ...], tuple[str, Path]] = {}  # training key -> (row label, checkpoint)
+    overrides = dict(rows)
     for label, cfg in configs.items():
-        start = time.monotonic()
-        result = fit(cfg)
-        timings[label] = round(time.monotonic() - start, 1)
-        ckpt = result.last_checkpoint or result.best_checkpoint
-        assert ckpt is not None
+        key = training_key(overrides[label])
+        if key in trained:
+            source_label, ckpt = trained[key]
+            print(f"{label}: scores the checkpoint of {source_label!r} (no training of its own)", flush=True)
+        else:
+            start = time.monotonic()
+            result = fit(cfg)
+            timings[label] = round(time.monotonic() - start, 1)
+            found = result.last_checkpoint or result.best_checkpoint
+            assert found is not None
+            ckpt = found
+            trained[key] = (label, ckpt)
+            curves[label] = read_curve(Path(result.run_dir) / "csv" / "metrics.csv")
         res = evaluate(
-            CheckpointPredictor(ckpt),
+            CheckpointPredictor(ckpt, top_mode=eval_top_mode(overrides[label])),
             source,
             cfg.data.val_split,
             protocols=("paper",),
@@ -98,9 +124,8 @@ def main() -> int:
             max_agents=cfg.data.max_agents,
         )
         scores[label] = {**res["protocols"]["paper"], "num_scored": res["num_scored"]}
-        curves[label] = read_curve(Path(result.run_dir) / "csv" / "metrics.csv")
         shown = {c: round(scores[label][c], 3) for c in PAPER_COLUMNS}
-        print(label, shown, f"{timings[label]} s", flush=True)
+        print(label, shown, f"{timings.get(label, 0.0)} s", flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     steps = first.train.max_steps
     text = "\n".join(
