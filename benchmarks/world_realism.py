@@ -2,9 +2,11 @@
 
 Sim: ``--scenes`` scenes of the ``--preset`` world config (default ``demo``, what ``bevtraj demo``
 trains on; ``realistic`` for the nuScenes-like sensor rig, slow: use few scenes; train-split seeds
-0..N-1), generated into ``--out`` (kept) or a temporary folder. Real: the 10 nuScenes v1.0-mini
-scenes as ScenarioNet tracks (source ``scenarionet``) and the one real nuScenes sensor keyframe of
-the mmdet3d demo (its LIDAR_TOP sweep and six 1600 x 900 images, read with the ``nuscenes`` source's
+0..N-1; by default the demo's 80 train scenes: the statistics of 24 scenes swing with how many of
+them happen to be roundabouts, 8 on seeds 0..23 against the nominal share of 18 %), generated into
+``--out`` (kept) or a temporary folder. Real: the 10 nuScenes v1.0-mini scenes as ScenarioNet
+tracks (source ``scenarionet``) and the one real nuScenes sensor keyframe of the mmdet3d demo (its
+LIDAR_TOP sweep and six 1600 x 900 images, read with the ``nuscenes`` source's
 readers), from ``../shared/data/real`` or $BEVTRAJ_REAL_DATA.
 
 nuScenes annotates at 2 Hz (ScenarioNet's 10 Hz steps between keyframes are linear interpolation),
@@ -16,7 +18,7 @@ statistics on every 2nd column of both (differences over 1 s, where nuScenes' bo
 weighs half as much as over 0.5 s). The gap is (sim - real) / real, or
 sim - real in percentage points (pp) for shares.
 
-    python benchmarks/world_realism.py --scenes 24 [--preset demo] [--workers 2] [--out DIR] [--json FILE]
+    python benchmarks/world_realism.py [--scenes 80] [--preset demo] [--workers 2] [--out DIR] [--json FILE]
 """
 
 from __future__ import annotations
@@ -43,8 +45,11 @@ from bevtraj.data.sources.base import make_source
 from bevtraj.data.sources.nuscenes import load_scaled_image, read_lidar_bin
 from bevtraj.sim.config import PRESETS
 from bevtraj.sim.lidar import LIDAR_MOUNT
+from bevtraj.train.config import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
+DEMO_TRAIN_SCENES = int(load_config("demo").data.options["num_scenes"]["train"])
+"""Scenes of the demo's train split (the packaged ``demo`` config)."""
 REAL = Path(os.environ.get("BEVTRAJ_REAL_DATA", ROOT.parent / "shared" / "data" / "real"))
 V, P, C, O = AgentType.VEHICLE, AgentType.PEDESTRIAN, AgentType.CYCLIST, AgentType.OTHER
 
@@ -380,7 +385,12 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--scenes", type=int, default=24, help="sim scenes to generate")
+    parser.add_argument(
+        "--scenes",
+        type=int,
+        default=DEMO_TRAIN_SCENES,
+        help=f"sim scenes to generate (default {DEMO_TRAIN_SCENES}: the demo's train split)",
+    )
     parser.add_argument(
         "--preset", default="demo", choices=PRESETS, help="world config of the sim scenes (default demo)"
     )
