@@ -185,7 +185,7 @@ def test_roundabout_share_of_default_layouts() -> None:
     cfg = WorldConfig.preset("demo")
     layouts = [roads._draw_layout(np.random.default_rng(k), cfg) for k in range(600)]
     share = layouts.count("roundabout") / len(layouts)
-    assert 0.13 < share < 0.23, share
+    assert 0.05 < share < 0.12, share
     # Lone roads and linked junctions are never replaced, so their seeds keep their roads.
     plain = cfg.with_updates(layouts=("road", "t_junction", "cross", "double"))
     for k in range(200):

@@ -117,6 +117,10 @@ class WorldConfig:
         layouts: Road-network templates to draw from (see ``LAYOUTS``).
         p_roundabout: Share of scenes that are roundabouts when ``layouts`` holds ``"roundabout"``
             (drawn in place of a single-junction layout, so the other seeds keep their roads).
+            0.08 since ``sim-7`` (was 0.18): every vehicle of a roundabout scene drives its ring
+            and 9 m entry / exit arcs, so those scenes gave 70-74 % of the moving vehicles' steps
+            turning faster than nuScenes-mini's |yaw rate| p90 (0.146 rad/s); the world's p90 was
+            0.33 rad/s (``benchmarks/world_realism.py``, 24 demo scenes), now 0.19.
         roundabout_radius_m: (min, max) ring lane centreline radius, within
             ``ROUNDABOUT_RADIUS_LIMITS_M``.
         lanes_per_direction: (min, max) lanes per travel direction (1 or 2).
@@ -124,8 +128,9 @@ class WorldConfig:
         curve_radius_m: (min, max) radius of curved road sections (centreline).
         p_curve: Share of the road pieces beyond a junction approach that are curves of
             ``curve_radius_m``; the others are straights or gentle bends of ``bend_radius_m``
-            (0.10 since ``sim-5``: at 0.25, 20 % of the moving vehicles' steps were on such curves
-            and 53-57 % of the steps near-straight, against nuScenes-mini's 66 %; now 66 %).
+            (0.25 again since ``sim-7``: ``sim-5`` had lowered it to 0.10 when roundabout scenes,
+            almost all curve, kept 53-57 % of the steps near-straight against nuScenes-mini's 66 %;
+            with fewer roundabouts 0.10 gave 74-78 % and 0.25 gives 66-68 %).
         bend_radius_m: (min, max) radius of the gentle bends of the straight pieces (at least
             ``curve_radius_m`` min).
         p_straight_bend: Share of the straight pieces that bend gently (the others are exactly straight).
@@ -170,12 +175,12 @@ class WorldConfig:
     margin_m: float = 60.0
     raster_res_m: float = 0.2
     layouts: tuple[str, ...] = LAYOUTS
-    p_roundabout: float = 0.18
+    p_roundabout: float = 0.08
     roundabout_radius_m: tuple[float, float] = (12.0, 25.0)
     lanes_per_direction: tuple[int, int] = (1, 2)
     lane_width_m: float = 3.5
     curve_radius_m: tuple[float, float] = (25.0, 150.0)
-    p_curve: float = 0.10
+    p_curve: float = 0.25
     bend_radius_m: tuple[float, float] = (600.0, 3000.0)
     p_straight_bend: float = 0.5
     p_stop_sign: float = 0.1
@@ -442,7 +447,7 @@ point count of a real nuScenes sweep (0.2 deg would give 1.8 times as many point
 PARKING_WIDTH_M = 2.4
 """Asphalt strip between the outer lane and the curb (parked cars stand there)."""
 
-GENERATOR_VERSION = "sim-6"
+GENERATOR_VERSION = "sim-7"
 """Bumped whenever generation changes, so stale caches are never reused."""
 
 

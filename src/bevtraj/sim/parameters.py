@@ -10,8 +10,12 @@ from __future__ import annotations
 import numpy as np
 
 # Driver model (IDM car following with curvature speed limits).
-A_LAT = 2.2
-"""Comfortable lateral acceleration (m/s^2): the curvature speed limit."""
+A_LAT = 1.5
+"""Comfortable lateral acceleration (m/s^2): the curvature speed limit. 1.5 since ``sim-7`` (was
+2.2): nuScenes-mini's vehicles turn slower for their curvature (|yaw rate| / |curvature| at the
+p99s: 3.9 m/s, 1.6 m/s^2 at that radius; the world's 4.8 m/s, 2.6 m/s^2). With ``sim-7``'s fewer
+roundabouts, 2.2 gave nuScenes-mini's |yaw rate| p90 at a |curvature| p90 of 0.018 1/m against
+its 0.029 (turns too fast for their radius); 1.5 gives 0.034 (24 demo scenes), 0.021 (72)."""
 B_COMF = 2.0
 """Comfortable braking (m/s^2) the routes and junctions plan with (advisory speeds, start speeds,
 when to ask for a junction); each driver's own IDM braking is drawn from ``DRIVER_B_COMF``."""
