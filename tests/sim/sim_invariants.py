@@ -161,16 +161,22 @@ def signal_problems(w: World) -> list[str]:
 
 
 def label_problems(w: World) -> list[str]:
-    """Annotations must be a subset of the true tracks, the ego annotated throughout, and labels at
-    10 Hz equal to the true poses where annotated."""
+    """Annotations must be a subset of the true tracks, the ego annotated throughout, labels at
+    10 Hz equal to the true poses plus the annotation error where annotated (none on the ego), and
+    the headings the true ones."""
     tr, lab = w.tracks, w.labels
     out = []
     if (lab.valid & ~tr.valid).any():
         out.append(f"seed {w.seed}: an agent is annotated where it does not exist")
     if not lab.valid[tr.ego].all():
         out.append(f"seed {w.seed}: the ego is not annotated at every step")
-    if not w.config.keyframe_labels and not np.array_equal(lab.positions[lab.valid], tr.positions[lab.valid]):
-        out.append(f"seed {w.seed}: 10 Hz labels differ from the true poses")
+    noisy = tr.positions + lab.jitter
+    if not w.config.keyframe_labels and not np.array_equal(lab.positions[lab.valid], noisy[lab.valid]):
+        out.append(f"seed {w.seed}: 10 Hz labels differ from the true poses plus the annotation error")
+    if lab.jitter[tr.ego].any():
+        out.append(f"seed {w.seed}: the ego's labels carry an annotation error")
+    if not w.config.keyframe_labels and not np.array_equal(lab.headings[lab.valid], tr.headings[lab.valid]):
+        out.append(f"seed {w.seed}: 10 Hz label headings differ from the true ones")
     return out
 
 

@@ -3,6 +3,8 @@ and windows built from partially annotated tracks."""
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -114,7 +116,7 @@ def test_far_thinly_hit_parked_car_is_not_labelled() -> None:
     assert returns[1].min() >= VIS_MIN_VEHICLE_TRACK_RETURNS
     assert VIS_MIN_RETURNS <= returns[2].min() and returns[2].max() < VIS_MIN_VEHICLE_TRACK_RETURNS
     assert VIS_MIN_RETURNS <= returns[3].min() and returns[3].max() < VIS_MIN_VEHICLE_TRACK_RETURNS
-    valid = vis.annotate(tracks, no_scenery, cfg).valid
+    valid = vis.annotate(tracks, no_scenery, cfg, np.random.default_rng(0)).valid
     np.testing.assert_array_equal(valid.all(axis=1), [True, True, False, True])
     assert not valid[2].any()
 
@@ -189,10 +191,12 @@ def test_keyframe_mode_world() -> None:
     key = np.flatnonzero(w.labels.keyframe)
     assert key[0] == cfg.sensor_start % 5 and (np.diff(key) == 5).all()
     assert set(cfg.sensor_steps()) <= set(key.tolist())
-    # At keyframes: the 10 Hz annotations and the true poses.
+    # At keyframes: the 10 Hz annotations and the true poses plus the same annotation error.
     np.testing.assert_array_equal(w.labels.valid[:, key], plain.labels.valid[:, key])
+    np.testing.assert_array_equal(w.labels.jitter, plain.labels.jitter)
     both = w.labels.valid[:, key]
-    np.testing.assert_allclose(w.labels.positions[:, key][both], w.tracks.positions[:, key][both])
+    true = w.tracks.positions[:, key] + w.labels.jitter[:, key]
+    np.testing.assert_allclose(w.labels.positions[:, key][both], true[both])
     # Between keyframes: valid exactly where both neighbouring keyframes are annotated.
     for i in range(len(key) - 1):
         inner = slice(key[i] + 1, key[i + 1])
@@ -249,3 +253,108 @@ def test_gap_constant_is_used(tiny_world) -> None:
             tr.valid[a, s + 1 : s + 1 + g].all() for s, g in zip(steps[:-1], gaps, strict=True) if g > 0
         ]
         assert all(g > VIS_GAP_STEPS for g, e in zip(inner, exists_between, strict=True) if e)
+
+
+def _straight_tracks(speeds: list[float], sizes: list[tuple[float, float, float]], t_steps: int) -> Tracks:
+    """Agents driving straight at constant ``speeds`` with headings 0, pi/2, ... (row 0 is the ego)."""
+    n = len(speeds)
+    heads = (np.arange(n) % 4) * np.pi / 2
+    time = np.arange(t_steps) * 0.1
+    dirs = np.stack((np.cos(heads), np.sin(heads)), axis=-1)
+    pos = (
+        np.asarray(speeds)[:, None, None] * time[None, :, None] * dirs[:, None]
+        + 10.0 * np.arange(n)[:, None, None]
+    )
+    return Tracks(
+        types=np.zeros(n, dtype=np.int64),
+        sizes=np.asarray(sizes, dtype=np.float64),
+        positions=pos,
+        headings=np.repeat(heads[:, None], t_steps, axis=1),
+        valid=np.ones((n, t_steps), dtype=bool),
+        ego=0,
+        parked=np.zeros(n, dtype=bool),
+        heavy=False,
+    )
+
+
+def test_label_jitter_deterministic_zero_off_and_linear_between_keyframes() -> None:
+    t_steps = 23
+    keyframe = (np.arange(t_steps) - 2) % 5 == 0  # keyframes 2, 7, 12, 17, 22
+    tracks = _straight_tracks([8.0, 8.0, 0.0, 1.0], [(4.5, 1.9, 1.5)] * 4, t_steps)
+    j = vis.label_jitter(tracks, keyframe, 0.1, np.random.default_rng(5))
+    np.testing.assert_array_equal(j, vis.label_jitter(tracks, keyframe, 0.1, np.random.default_rng(5)))
+    assert not np.array_equal(j, vis.label_jitter(tracks, keyframe, 0.1, np.random.default_rng(6)))
+    np.testing.assert_array_equal(vis.label_jitter(tracks, keyframe, 0.0, np.random.default_rng(5)), 0.0)
+    np.testing.assert_array_equal(j[0], 0.0)  # the ego
+    np.testing.assert_array_equal(j[2], 0.0)  # a standing agent keeps its box
+    assert np.abs(j[1]).max() > 0 and np.abs(j[3]).max() > 0
+    # Below LABEL_JITTER_FULL_SPEED the error shrinks with the speed: the same draws, scaled.
+    fast = _straight_tracks([8.0, 8.0, 0.0, 8.0], [(4.5, 1.9, 1.5)] * 4, t_steps)
+    j_fast = vis.label_jitter(fast, keyframe, 0.1, np.random.default_rng(5))
+    np.testing.assert_allclose(j[3], j_fast[3] * 1.0 / vis.LABEL_JITTER_FULL_SPEED, atol=1e-12)
+    # Exactly linear between keyframes, and between the virtual keyframes beyond the ends.
+    keys = [-3, 2, 7, 12, 17, 22, 27]
+    for k0, k1 in itertools.pairwise(keys):
+        for t in range(max(k0, 0), min(k1, t_steps - 1) + 1):
+            if 0 <= k0 and k1 < t_steps:
+                w = (t - k0) / (k1 - k0)
+                np.testing.assert_allclose(j[:, t], (1 - w) * j[:, k0] + w * j[:, k1], atol=1e-12)
+    # The extrapolated ends stay on the line through the end segments.
+    np.testing.assert_allclose(j[:, 0] - j[:, 1], j[:, 1] - j[:, 2], atol=1e-12)
+    np.testing.assert_allclose(j[:, 22] - j[:, 21], j[:, 21] - j[:, 20], atol=1e-12)
+
+
+def test_label_jitter_magnitude_as_configured() -> None:
+    # Many vehicles at full speed: along-heading std = sigma * sqrt((1 - q) + q * k^2), across it
+    # LABEL_JITTER_LATERAL times that; a box twice as long has sqrt(2) times the error.
+    from bevtraj.sim.parameters import (
+        LABEL_JITTER_LATERAL,
+        LABEL_JITTER_OUTLIER_SCALE,
+        LABEL_JITTER_OUTLIER_SHARE,
+    )
+
+    n, t_steps, sigma = 801, 201, 0.05
+    sizes = [(4.5, 1.9, 1.5)] * n
+    sizes[1::2] = [(9.0, 1.9, 3.0)] * (n // 2)
+    tracks = _straight_tracks([10.0] * n, sizes, t_steps)
+    keyframe = np.arange(t_steps) % 5 == 0
+    j = vis.label_jitter(tracks, keyframe, sigma, np.random.default_rng(0))[1:, keyframe]
+    heads = tracks.headings[1:, :1]
+    lon = np.cos(heads) * j[..., 0] + np.sin(heads) * j[..., 1]
+    lat = -np.sin(heads) * j[..., 0] + np.cos(heads) * j[..., 1]
+    q, k = LABEL_JITTER_OUTLIER_SHARE, LABEL_JITTER_OUTLIER_SCALE
+    want = sigma * np.sqrt((1 - q) + q * k**2)
+    short, long = slice(1, None, 2), slice(0, None, 2)  # rows 1, 3, ... of the agents are 4.5 m
+    assert lon[short].std() == pytest.approx(want, rel=0.05)
+    assert lon[long].std() == pytest.approx(want * np.sqrt(2), rel=0.05)
+    assert lat[short].std() == pytest.approx(want * LABEL_JITTER_LATERAL, rel=0.05)
+    # The core: the median |error| of the mixture is close to a Gaussian's 0.674 sigma.
+    assert np.median(np.abs(lon[short])) == pytest.approx(0.674 * sigma, rel=0.15)
+    assert abs(lon[short].mean()) < 0.05 * want
+
+
+def test_world_label_jitter_seeded_and_switch(tiny_world) -> None:
+    w = tiny_world
+    cfg = w.config
+    assert cfg.label_jitter_m > 0
+    again = build_world(2, cfg)
+    np.testing.assert_array_equal(again.labels.jitter, w.labels.jitter)
+    np.testing.assert_array_equal(again.labels.positions, w.labels.positions)
+    lab, tr = w.labels, w.tracks
+    np.testing.assert_array_equal(lab.positions[lab.valid], (tr.positions + lab.jitter)[lab.valid])
+    np.testing.assert_array_equal(lab.headings, tr.headings)  # headings untouched
+    assert np.abs(lab.jitter[lab.valid]).max() > 0
+    np.testing.assert_array_equal(lab.jitter[tr.ego], 0.0)
+    np.testing.assert_array_equal(lab.jitter[tr.parked], 0.0)  # parked cars keep their box
+    other = build_world(3, cfg)
+    assert np.abs(other.labels.jitter).sum() != pytest.approx(np.abs(lab.jitter).sum())
+    off = build_world(2, cfg.with_updates(label_jitter_m=0.0))
+    np.testing.assert_array_equal(off.labels.jitter, 0.0)
+    np.testing.assert_array_equal(off.labels.positions, tr.positions)
+    np.testing.assert_array_equal(off.labels.valid, lab.valid)  # the jitter moves labels only
+
+
+@pytest.mark.parametrize("bad", [-0.01, 1.5, float("nan"), True, "0.1"])
+def test_label_jitter_config_checked(bad: object) -> None:
+    with pytest.raises(ValueError, match="label_jitter_m"):
+        WorldConfig(label_jitter_m=bad)  # type: ignore[arg-type]

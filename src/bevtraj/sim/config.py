@@ -18,6 +18,7 @@ from bevtraj.sim.parameters import (
     EGO_MIN_SPEED,
     EGO_ROUTE_EXTRA_M,
     EGO_ROUTE_SLACK,
+    LABEL_JITTER_DEFAULT_M,
     MIN_VEHICLE_SPACING_M,
     SPEED_CLASSES,
 )
@@ -164,6 +165,11 @@ class WorldConfig:
         keyframe_labels: nuScenes-style 2 Hz labels: ground truth only at every 5th step (aligned
             to the sensor frames), linearly interpolated in between, as ScenarioNet converts
             nuScenes (for sim-to-real studies); ``Scene.keyframe`` marks the annotated steps.
+        label_jitter_m: Hand-annotation error of the labelled box centres (m): at every 2 Hz
+            keyframe each moving agent's label is offset by a heavy-tailed random error whose core
+            std along the heading is this for a 4.5 m car, linearly interpolated in between
+            (:func:`bevtraj.sim.visibility.label_jitter`); 0 turns it off (labels = true poses).
+            The default is calibrated on nuScenes-mini with ``benchmarks/world_realism.py``.
     """
 
     map_size_m: float = 200.0
@@ -206,6 +212,7 @@ class WorldConfig:
     min_target_displacement_m: float = 3.0
     visibility_labels: bool = True
     keyframe_labels: bool = False
+    label_jitter_m: float = LABEL_JITTER_DEFAULT_M
 
     def __post_init__(self) -> None:
         _check(
@@ -325,6 +332,12 @@ class WorldConfig:
             _check(
                 isinstance(getattr(self, name), bool), f"{name} must be a bool, got {getattr(self, name)!r}"
             )
+        jitter = self.label_jitter_m
+        _check(
+            not isinstance(jitter, bool) and isinstance(jitter, int | float) and math.isfinite(jitter),
+            f"label_jitter_m must be a finite number, got {jitter!r}",
+        )
+        _check(0 <= jitter <= 1, f"label_jitter_m must be in [0, 1] metres (0 = off), got {jitter}")
         _check(
             not self.keyframe_labels or self.sensor_stride % KEYFRAME_STRIDE == 0,
             f"keyframe_labels needs sensor_stride a multiple of {KEYFRAME_STRIDE} (sensor frames on "

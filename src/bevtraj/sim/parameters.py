@@ -158,6 +158,40 @@ VIS_GAP_STEPS = 30
 from 2 s: on 48 demo scenes of the straighter roads the full 6 s futures near the ego were 60 %
 against nuScenes-mini's 65 %, now 62 %, with full 2 s pasts 90 % against 89 %)."""
 
+# Label jitter (the hand-annotation error of nuScenes' 2 Hz boxes, see ``visibility.label_jitter``).
+LABEL_JITTER_DEFAULT_M = 0.045
+"""Default ``WorldConfig.label_jitter_m``: core std along the heading of a 4.5 m car (m). Calibrated
+on the 24 demo scenes of ``benchmarks/world_realism.py`` against nuScenes-mini (sim / real, gap):
+|longitudinal acceleration| p50 0.74 / 0.59 m/s² (+25 %; 0.40 without jitter), p90 2.73 / 2.97
+(-8 %), acceleration / braking p99 5.86 / 6.41 (-8 %) and 6.40 / 6.63 (-3 %), |jerk| p50 / p90 / p99
+1.71 / 8.38 / 26.1 against 2.24 / 9.88 / 27.7 m/s³ (-24 / -15 / -6 %; 0.37 / 1.34 / 3.76 without),
+constant-velocity error at 1 / 3 / 6 s +22 / +27 / +23 % (-1 / +20 / +19 % without). The core trades
+the |jerk| p50 against the |acceleration| p50 and the constant-velocity errors: 0.05 (wide 11 x)
+gave -18 % / +29 % / cv 3 s +28 %, 0.07 (wide 8 x, lateral 0.4) +5 % / +50 % / +29 %; a core that
+also grew with range (half below 20 m, full from 40 m, core 0.055) gave -32 % / +22 % / +26 %. On 48
+scenes 0.045 gives |acceleration| p50 +34 % (|jerk| p50 -22 %, cv 3 s +26 %): the world's own
+accelerations (p50 0.40 m/s²) leave little room, nuScenes' p50 is about what its noise alone gives."""
+LABEL_JITTER_OUTLIER_SHARE = 0.1
+"""Share of keyframe boxes whose centre error is drawn from the wide component of the mixture."""
+LABEL_JITTER_OUTLIER_SCALE = 12.0
+"""Standard deviation of the wide component, in units of the core one (``WorldConfig.label_jitter_m``).
+On nuScenes-mini's moving vehicles the |second difference| of the 2 Hz box centres along the heading
+has p50 / p90 / p99 of 0.13 / 0.76 / 2.16 m (p90 / p50 = 5.7, p99 / p50 = 16; a Gaussian gives 2.4
+and 3.8, a Laplace 2.8 and 5.1, Student-t with 3 dof 2.8 and 6.3); third differences of this mixture
+(10 % at 8 sigma) give 4.3 and 11.9 against the real |jerk|'s 4.4 and 12.4; 12 sigma with a smaller
+core (``LABEL_JITTER_DEFAULT_M``) keeps the wide std at 0.54 m and the p99 rows on nuScenes'."""
+LABEL_JITTER_LATERAL = 0.3
+"""Across-heading error std as a share of the along-heading one (nuScenes-mini's moving vehicles:
+|second difference| across the heading is 0.28-0.45 of the along-heading one at p50 / p90 / p99)."""
+LABEL_JITTER_FULL_SPEED = 2.0
+"""m/s: the error grows linearly with the agent's true speed up to this, so standing agents keep
+their box (nuScenes' parked cars: |second difference| p50 exactly 0 m, p90 0.03 m; moving ones
+0.13 / 0.76 m, the same at 2-5 m/s as above 10 m/s)."""
+LABEL_JITTER_REF_SIZE_M = (4.5, 1.9)
+"""Length, width of the box whose error std is ``WorldConfig.label_jitter_m`` (along) and
+``LABEL_JITTER_LATERAL`` times that (across); other boxes scale with the square root of their length
+and width (a longer box is harder to place along its length)."""
+
 # Pedestrians.
 PED_SIZE_M = ((0.5, 0.7), (0.5, 0.7), (1.55, 1.9))
 """Length, width and height ranges of a pedestrian."""

@@ -27,6 +27,19 @@ does the same on its true tracks, after traffic is simulated (it works for whate
    (the keyframes, aligned to the sensor frames) and linearly interpolated in between, valid only
    from the first to the last annotated keyframe of each run of consecutive annotated keyframes
    (as ScenarioNet's nuScenes conversion does).
+5. **Label jitter** (:func:`label_jitter`, ``config.label_jitter_m``; 0 = off): nuScenes' boxes are
+   drawn by hand at each 2 Hz keyframe, and their centres carry an error that differentiating the
+   tracks amplifies (nuScenes-mini's |jerk| p50 is 2.2 m/s³ against the world's 0.4 without it). At
+   every keyframe each agent's labelled centre is moved by a random offset: along its heading a
+   Gaussian mixture (core std ``label_jitter_m`` for a 4.5 m car, a share
+   ``LABEL_JITTER_OUTLIER_SHARE`` of the boxes ``LABEL_JITTER_OUTLIER_SCALE`` times wider: nuScenes'
+   tails are heavy), across it ``LABEL_JITTER_LATERAL`` times that, scaled by the square root of
+   the box's size and by its true speed up to ``LABEL_JITTER_FULL_SPEED`` (standing and static
+   agents keep their box, as nuScenes' annotators do); the offsets are linearly interpolated onto
+   the steps between keyframes (as ScenarioNet interpolates nuScenes' keyframes). Headings are left
+   alone (nuScenes keeps a box's yaw constant on straight driving), the ego is never moved (its pose
+   is odometry), and velocities stay backward differences of the labelled positions. Seeded from the
+   scene seed; with ``keyframe_labels`` the interpolated keyframes are the jittered ones.
 
 The ego is always annotated. Shapes: A agents, T steps, B boxes, P (box, bin) pairs.
 """
@@ -37,11 +50,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bevtraj.conventions import KEYFRAME_STRIDE, AgentType
+from bevtraj.conventions import DT, KEYFRAME_STRIDE, AgentType
 from bevtraj.geometry import wrap_angle
 from bevtraj.sim.config import SensorConfig, WorldConfig
 from bevtraj.sim.lidar import LIDAR_MOUNT, beam_slopes
 from bevtraj.sim.parameters import (
+    LABEL_JITTER_FULL_SPEED,
+    LABEL_JITTER_LATERAL,
+    LABEL_JITTER_OUTLIER_SCALE,
+    LABEL_JITTER_OUTLIER_SHARE,
+    LABEL_JITTER_REF_SIZE_M,
     VIS_AZIMUTH_BIN_DEG,
     VIS_GAP_STEPS,
     VIS_MAX_OCCLUDER_BOTTOM_M,
@@ -66,12 +84,15 @@ class Labels:
         positions: (A, T, 2) labelled world x, y (the true ones, or 2 Hz interpolated ones).
         headings: (A, T) labelled yaw.
         keyframe: (T,) bool, steps that are real annotations (all of them at 10 Hz).
+        jitter: (A, T, 2) the annotation error added to the true positions (:func:`label_jitter`;
+            zeros when off): at 10 Hz ``positions == true positions + jitter`` where annotated.
     """
 
     valid: NDArrayB
     positions: NDArrayF
     headings: NDArrayF
     keyframe: NDArrayB
+    jitter: NDArrayF
 
 
 def _entry_exit(
@@ -256,16 +277,71 @@ def keyframe_labels(
     return valid, pos, head
 
 
-def annotate(tracks: Tracks, static: Boxes, config: WorldConfig) -> Labels:
+def label_jitter(tracks: Tracks, keyframe: NDArrayB, sigma_m: float, rng: np.random.Generator) -> NDArrayF:
+    """(A, T, 2) world-frame box-centre errors of the annotators (see the module docstring, 5.).
+
+    One offset per agent and 2 Hz keyframe (``keyframe``, extended by one virtual keyframe before
+    the first and after the last so that every step lies between two), linearly interpolated onto
+    the steps between them: exact at the keyframes.
+
+    Args:
+        tracks: The true tracks (speed, heading and size of every agent at each keyframe).
+        keyframe: (T,) bool keyframes, evenly spaced.
+        sigma_m: Core along-heading std for a ``LABEL_JITTER_REF_SIZE_M`` box at full speed (m);
+            0 gives zeros.
+        rng: The random stream (every draw is made whatever ``sigma_m`` > 0 is).
+
+    Returns:
+        Offsets, zero on the ego's row.
+    """
+    a, t_steps = tracks.valid.shape
+    out = np.zeros((a, t_steps, 2), dtype=np.float64)
+    keys = np.flatnonzero(keyframe)
+    if sigma_m == 0 or not len(keys) or not a:
+        return out
+    stride = int(keys[1] - keys[0]) if len(keys) > 1 else KEYFRAME_STRIDE
+    if keys[0] > 0:
+        keys = np.concatenate(([keys[0] - stride], keys))
+    if keys[-1] < t_steps - 1:
+        keys = np.concatenate((keys, [keys[-1] + stride]))
+    n = len(keys)
+    z = rng.standard_normal((a, n, 2))
+    wide = rng.random((a, n)) < LABEL_JITTER_OUTLIER_SHARE
+    z *= np.where(wide, LABEL_JITTER_OUTLIER_SCALE, 1.0)[..., None]
+    # True speed (backward difference at 10 Hz), heading and size at each (real or virtual) keyframe.
+    at = np.clip(keys, 1, t_steps - 1)
+    step = np.linalg.norm(tracks.positions[:, at] - tracks.positions[:, at - 1], axis=-1)
+    moving = tracks.valid[:, at] & tracks.valid[:, at - 1]
+    speed = np.where(moving, step / DT, 0.0)
+    gain = np.clip(speed / LABEL_JITTER_FULL_SPEED, 0.0, 1.0) * sigma_m
+    size = np.sqrt(tracks.sizes[:, :2] / np.asarray(LABEL_JITTER_REF_SIZE_M))
+    lon = z[..., 0] * gain * size[:, :1]
+    lat = z[..., 1] * gain * size[:, 1:2] * LABEL_JITTER_LATERAL
+    h = tracks.headings[:, at]
+    c, s = np.cos(h), np.sin(h)
+    offsets = np.stack((c * lon - s * lat, s * lon + c * lat), axis=-1)
+    offsets[tracks.ego] = 0.0
+    # Linear interpolation between neighbouring keyframes (weight 0 at a keyframe: exact there).
+    steps = np.arange(t_steps)
+    seg = np.clip(np.searchsorted(keys, steps, side="right") - 1, 0, n - 2)
+    w = ((steps - keys[seg]) / (keys[seg + 1] - keys[seg]))[None, :, None]
+    out[:] = offsets[:, seg] * (1.0 - w) + offsets[:, seg + 1] * w
+    return out
+
+
+def annotate(tracks: Tracks, static: Boxes, config: WorldConfig, rng: np.random.Generator) -> Labels:
     """The labels of a world from its true tracks (see the module docstring).
 
     With ``config.visibility_labels`` off every existing step is annotated; with
-    ``config.keyframe_labels`` on the labels are 2 Hz keyframes interpolated to 10 Hz.
+    ``config.keyframe_labels`` on the labels are 2 Hz keyframes interpolated to 10 Hz; with
+    ``config.label_jitter_m`` > 0 the labelled positions carry the annotators' error
+    (:func:`label_jitter`).
 
     Args:
         tracks: The true tracks.
         static: The scenery's boxes.
         config: The world config.
+        rng: The stream of the label jitter (unused when ``config.label_jitter_m`` is 0).
 
     Returns:
         The labels.
@@ -278,8 +354,10 @@ def annotate(tracks: Tracks, static: Boxes, config: WorldConfig) -> Labels:
     else:
         annotated = exists.copy()
     annotated[tracks.ego] = exists[tracks.ego]
-    if not config.keyframe_labels:
-        return Labels(annotated, tracks.positions, tracks.headings, np.ones(config.num_steps, dtype=bool))
     keyframe = keyframe_steps(config)
-    valid, pos, head = keyframe_labels(tracks.positions, tracks.headings, annotated, keyframe, tracks.ego)
-    return Labels(valid & exists, pos, head, keyframe)
+    jitter = label_jitter(tracks, keyframe, config.label_jitter_m, rng)  # zeros when off
+    positions: NDArrayF = np.add(tracks.positions, jitter, dtype=np.float64)
+    if not config.keyframe_labels:
+        return Labels(annotated, positions, tracks.headings, np.ones(config.num_steps, dtype=bool), jitter)
+    valid, pos, head = keyframe_labels(positions, tracks.headings, annotated, keyframe, tracks.ego)
+    return Labels(valid & exists, pos, head, keyframe, jitter)

@@ -204,5 +204,5 @@ def build_world(seed: int, config: WorldConfig) -> World:
         cond,
         np.clip(colors, 0, 255).astype(np.float32),
         mats,
-        annotate(tracks, scenery.boxes, config),
+        annotate(tracks, scenery.boxes, config, _rng(seed, 7)),
     )

@@ -36,7 +36,10 @@ def test_cache_round_trip_matches_generation(source, tiny_config) -> None:
     np.testing.assert_array_equal(scene.valid, world.labels.valid)
     assert not (scene.valid & ~world.tracks.valid).any()
     assert scene.valid[scene.ego_index].all()
-    np.testing.assert_allclose(scene.positions[scene.valid], world.tracks.positions[scene.valid])
+    # Positions are the labels: the true ones plus the annotators' error (``label_jitter_m``).
+    np.testing.assert_allclose(scene.positions[scene.valid], world.labels.positions[scene.valid])
+    true = world.tracks.positions + world.labels.jitter
+    np.testing.assert_allclose(scene.positions[scene.valid], true[scene.valid])
     np.testing.assert_array_equal(scene.positions[~scene.valid], 0.0)
     np.testing.assert_array_equal(scene.keyframe, world.labels.keyframe)
     t = tiny_config.sensor_steps()[0]
