@@ -163,18 +163,21 @@ from 2 s: on 48 demo scenes of the straighter roads the full 6 s futures near th
 against nuScenes-mini's 65 %, now 62 %, with full 2 s pasts 90 % against 89 %)."""
 
 # Label jitter (the hand-annotation error of nuScenes' 2 Hz boxes, see ``visibility.label_jitter``).
-LABEL_JITTER_DEFAULT_M = 0.045
-"""Default ``WorldConfig.label_jitter_m``: core std along the heading of a 4.5 m car (m). Calibrated
-on the 24 demo scenes of ``benchmarks/world_realism.py`` against nuScenes-mini (sim / real, gap):
-|longitudinal acceleration| p50 0.74 / 0.59 m/s² (+25 %; 0.40 without jitter), p90 2.73 / 2.97
-(-8 %), acceleration / braking p99 5.86 / 6.41 (-8 %) and 6.40 / 6.63 (-3 %), |jerk| p50 / p90 / p99
-1.71 / 8.38 / 26.1 against 2.24 / 9.88 / 27.7 m/s³ (-24 / -15 / -6 %; 0.37 / 1.34 / 3.76 without),
-constant-velocity error at 1 / 3 / 6 s +22 / +27 / +23 % (-1 / +20 / +19 % without). The core trades
-the |jerk| p50 against the |acceleration| p50 and the constant-velocity errors: 0.05 (wide 11 x)
-gave -18 % / +29 % / cv 3 s +28 %, 0.07 (wide 8 x, lateral 0.4) +5 % / +50 % / +29 %; a core that
-also grew with range (half below 20 m, full from 40 m, core 0.055) gave -32 % / +22 % / +26 %. On 48
-scenes 0.045 gives |acceleration| p50 +34 % (|jerk| p50 -22 %, cv 3 s +26 %): the world's own
-accelerations (p50 0.40 m/s²) leave little room, nuScenes' p50 is about what its noise alone gives."""
+LABEL_JITTER_DEFAULT_M = 0.040
+"""Default ``WorldConfig.label_jitter_m``: core std along the heading of a 4.5 m car (m).
+
+Calibrated with ``benchmarks/world_realism.py`` on the demo's 80 train scenes of world ``sim-7``
+against nuScenes-mini (sim / real, gap): |jerk| p50 1.57 / 2.24 m/s³ (-29.9 %; 0.36 without jitter)
+and |longitudinal acceleration| p50 0.77 / 0.59 m/s² (+30.1 %; 0.45 without) are the two rows the
+core trades against each other, and 0.040 puts both at the 30 % edge (0.041: -28 / +31 %, 0.045:
+-23 / +36 %): nuScenes' |acceleration| p50 is about what its annotation noise alone gives, while
+the world's own accelerations already reach 0.45 m/s² at p50, so no core meets both with margin.
+The other rows it moves: |acceleration| p90 2.67 / 2.97 (-10 %; -41 % without), acceleration /
+braking p99 5.42 / 6.41 (-15 %) and 5.90 / 6.63 (-11 %) (-64 / -60 % without), |jerk| p90 / p99
+-19 / -11 % (-87 % without), constant-velocity error at 1 / 3 / 6 s +9 / +13 / +12 % ("without":
+world ``sim-6``, the same scenes without jitter and before ``sim-7``'s traffic changes). On 24 scenes
+(seeds 0..23, world ``sim-6``) cores of 0.05 (wide 11 x) and 0.07 (wide 8 x, lateral 0.4) and one
+growing with range from the ego were worse."""
 LABEL_JITTER_OUTLIER_SHARE = 0.1
 """Share of keyframe boxes whose centre error is drawn from the wide component of the mixture."""
 LABEL_JITTER_OUTLIER_SCALE = 12.0
