@@ -9,7 +9,11 @@ and the learning curves to learning_curves.csv / .png. A row that differs from a
 in eval-time settings (:data:`EVAL_ONLY`: the reported top mode) is not trained again: it scores
 that row's checkpoint with its own setting.
 
-    .venv/bin/python benchmarks/recipe_ablation.py [--out DIR] [--rows 0,1] [key=value ...]
+    .venv/bin/python benchmarks/recipe_ablation.py [--out DIR] [--rows 0,1] [--threads 2] [key=value ...]
+
+Two lanes on a 2-core machine: ``--rows 0,1,2,3,4,5,13 --threads 1 --out A`` beside
+``--rows 6,7,8,9,10,11,12 --threads 1 --out B`` (row 13 scores row 1's checkpoint, so they share a
+lane).
 """
 
 from __future__ import annotations
@@ -76,12 +80,22 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=formatter)
     parser.add_argument("--out", type=Path, default=Path("bench_out/recipe_ablation"))
     parser.add_argument("--rows", default=None, help="comma-separated row numbers (default: all)")
+    parser.add_argument("--threads", type=int, default=2, help="torch threads (1 for two lanes on 2 cores)")
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="extra overrides (every row)")
     args = parser.parse_args()
-    rows = list(ROWS.items())
+    numbered = list(enumerate(ROWS.items()))
     if args.rows:
-        rows = [rows[int(i)] for i in args.rows.split(",")]
-    torch.set_num_threads(2)
+        try:
+            chosen = [int(i) for i in args.rows.split(",")]
+        except ValueError:
+            parser.error(f"--rows must be comma-separated row numbers, got {args.rows!r}")
+        if bad := [i for i in chosen if not 0 <= i < len(numbered)]:
+            parser.error(f"--rows {bad} out of range: the rows are 0..{len(numbered) - 1}")
+        numbered = [numbered[i] for i in chosen]
+    rows = [row for _, row in numbered]
+    if args.threads < 1:
+        parser.error(f"--threads must be at least 1, got {args.threads}")
+    torch.set_num_threads(args.threads)
     base = [
         f"data.root={args.out / 'world'}",
         f"train.out_dir={args.out / 'runs'}",
@@ -90,9 +104,9 @@ def main() -> int:
         "train.progress_bar=false",
         *args.overrides,
     ]
-    configs = {
+    configs = {  # run folders named by the row's number in ROWS, whichever rows run
         label: load_config("demo", [*base, f"train.name=row{i:02d}", *extra])
-        for i, (label, extra) in enumerate(rows)
+        for i, (label, extra) in numbered
     }
     first = next(iter(configs.values()))
     source = make_source(first.data.source, root=first.data.root, **dict(first.data.options))
