@@ -349,8 +349,8 @@ def test_short_optimisation_overfits(loss: str) -> None:
 @pytest.mark.parametrize("loss", ["tiny", "paper", "wta"])
 def test_overfitting_makes_the_most_probable_mode_the_best_mode(loss: str) -> None:
     # Mode probabilities must learn which mode fits: after overfitting a small batch, argmax(prob)
-    # is the mode with the least ADE + FDE for most targets (the tiny preset's best-mode target, the
-    # paper's posterior target and the wta cross-entropy alike).
+    # is the mode with the least ADE + FDE for most targets (the tiny preset's posterior target with
+    # its weight and SmoothL1 goals, the paper's losses and the wta cross-entropy alike).
     from bevtraj.model.config import loss_preset
     from bevtraj.model.losses import best_mode
 

@@ -35,7 +35,7 @@ model:
     cumulative: true          # per-step displacements, summed
     steps_per_token: 5        # one query token per 5 future steps (the real 2 Hz points)
   loss:                       # measured at the demo budget (docs/training.md)
-    mode_target: best
+    mode_target: posterior    # the paper's; `best` measured worse on sim-7 with the expected_fde top mode
     goal_loss: smooth_l1
     kl_weight: 30.0
 sensor:
