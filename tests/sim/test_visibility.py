@@ -292,13 +292,11 @@ def test_label_jitter_deterministic_zero_off_and_linear_between_keyframes() -> N
     fast = _straight_tracks([8.0, 8.0, 0.0, 8.0], [(4.5, 1.9, 1.5)] * 4, t_steps)
     j_fast = vis.label_jitter(fast, keyframe, 0.1, np.random.default_rng(5))
     np.testing.assert_allclose(j[3], j_fast[3] * 1.0 / vis.LABEL_JITTER_FULL_SPEED, atol=1e-12)
-    # Exactly linear between keyframes, and between the virtual keyframes beyond the ends.
-    keys = [-3, 2, 7, 12, 17, 22, 27]
-    for k0, k1 in itertools.pairwise(keys):
-        for t in range(max(k0, 0), min(k1, t_steps - 1) + 1):
-            if 0 <= k0 and k1 < t_steps:
-                w = (t - k0) / (k1 - k0)
-                np.testing.assert_allclose(j[:, t], (1 - w) * j[:, k0] + w * j[:, k1], atol=1e-12)
+    # Exactly linear between keyframes.
+    for k0, k1 in itertools.pairwise([2, 7, 12, 17, 22]):
+        for t in range(k0, k1 + 1):
+            w = (t - k0) / (k1 - k0)
+            np.testing.assert_allclose(j[:, t], (1 - w) * j[:, k0] + w * j[:, k1], atol=1e-12)
     # The extrapolated ends stay on the line through the end segments.
     np.testing.assert_allclose(j[:, 0] - j[:, 1], j[:, 1] - j[:, 2], atol=1e-12)
     np.testing.assert_allclose(j[:, 22] - j[:, 21], j[:, 21] - j[:, 20], atol=1e-12)

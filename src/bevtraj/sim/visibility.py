@@ -295,10 +295,9 @@ def label_jitter(tracks: Tracks, keyframe: NDArrayB, sigma_m: float, rng: np.ran
         Offsets, zero on the ego's row.
     """
     a, t_steps = tracks.valid.shape
-    out = np.zeros((a, t_steps, 2), dtype=np.float64)
     keys = np.flatnonzero(keyframe)
     if sigma_m == 0 or not len(keys) or not a:
-        return out
+        return np.zeros((a, t_steps, 2), dtype=np.float64)
     stride = int(keys[1] - keys[0]) if len(keys) > 1 else KEYFRAME_STRIDE
     if keys[0] > 0:
         keys = np.concatenate(([keys[0] - stride], keys))
@@ -325,7 +324,7 @@ def label_jitter(tracks: Tracks, keyframe: NDArrayB, sigma_m: float, rng: np.ran
     steps = np.arange(t_steps)
     seg = np.clip(np.searchsorted(keys, steps, side="right") - 1, 0, n - 2)
     w = ((steps - keys[seg]) / (keys[seg + 1] - keys[seg]))[None, :, None]
-    out[:] = offsets[:, seg] * (1.0 - w) + offsets[:, seg + 1] * w
+    out: NDArrayF = offsets[:, seg] * (1.0 - w) + offsets[:, seg + 1] * w
     return out
 
 
