@@ -5,7 +5,15 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from bevtraj.commands.demo import PictureJob, PretrainPlan, RunSummary, ScoreJob, run_comparison
+from bevtraj.commands.demo import (
+    WALL_BUDGET_S,
+    PictureJob,
+    PretrainPlan,
+    RunSummary,
+    ScoreJob,
+    run_comparison,
+    wall_clock_warning,
+)
 from bevtraj.data.sources.base import make_source
 from bevtraj.eval.evaluate import evaluate
 from bevtraj.train.config import load_config
@@ -61,3 +69,10 @@ def test_demo_trains_every_model_for_its_steps_and_writes_the_report(tmp_path: P
     job = ScoreJob(d.source, str(d.root), dict(d.options), d.val_split, d.max_agents)
     again = PictureJob(job, tmp_path / "again", 2, cfg.model.bev_range_m).draw(runs, source)
     assert {Path(p).name for p in again} == names
+
+
+def test_a_demo_past_its_wall_clock_budget_warns_and_one_within_it_does_not() -> None:
+    assert wall_clock_warning(WALL_BUDGET_S) is None
+    assert wall_clock_warning(30.0, budget_s=60.0) is None
+    line = wall_clock_warning(WALL_BUDGET_S + 90.0)
+    assert line is not None and "16.5 min" in line and "15 min" in line

@@ -36,6 +36,8 @@ from bevtraj.train.sensor_stage import (
 )
 
 DEFAULT_PRETRAIN: Final = PretrainPlan()
+WALL_BUDGET_S: Final = 15 * 60
+"""The time the demo is sized for on two idle CPU cores; only warned about (budgets are steps)."""
 PAPER_COLUMNS: tuple[str, ...] = ("minADE5", "minADE10", "minFDE1", "minFDE10", "MissRate")
 
 
@@ -439,7 +441,24 @@ def _report(
     lines.append(
         "time: " + ", ".join(f"{k} {v:.0f} s" for k, v in clock.laps.items()) + f"; total {clock.total:.0f} s"
     )
+    warning = wall_clock_warning(clock.total)
+    if warning:
+        lines.append(warning)
     return "\n".join(lines)
+
+
+def wall_clock_warning(total_s: float, budget_s: float = WALL_BUDGET_S) -> str | None:
+    """A line for a demo that ran past the time it is sized for, else None.
+
+    Training stops by steps, so the table is the same either way; the line says the machine was
+    slower or busier than the one the budgets were sized on.
+    """
+    if total_s <= budget_s:
+        return None
+    return (
+        f"warning: the demo took {total_s / 60:.1f} min, more than the {budget_s / 60:.0f} min it is sized "
+        "for on two idle CPU cores (the table does not depend on it: every model trains for its steps)"
+    )
 
 
 def _learning_curves(
