@@ -38,9 +38,9 @@ def test_packaged_configs_load() -> None:
     assert tiny.model.bev_channels == tiny.sensor.out_channels
 
 
-def test_demo_long_is_the_demo_with_three_times_the_steps() -> None:
+def test_demo_long_is_the_demo_with_twice_the_steps() -> None:
     demo, long = asdict(load_config("demo")), asdict(load_config("demo_long"))
-    assert long["train"]["max_steps"] == long["optim"]["schedule_steps"] == 3 * demo["train"]["max_steps"]
+    assert long["train"]["max_steps"] == long["optim"]["schedule_steps"] == 2 * demo["train"]["max_steps"]
     for section in ("train", "optim"):
         for key in ("max_steps", "schedule_steps"):
             demo[section].pop(key, None)

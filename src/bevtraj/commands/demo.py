@@ -1,4 +1,4 @@
-"""``bevtraj demo``: the whole product on the embedded world, in about 15 minutes on two CPU cores.
+"""``bevtraj demo``: the whole product on the embedded world, in under 15 minutes on two CPU cores.
 
 1. generates the world's train and val splits (cached under ``--out``; reused when present),
 2. pre-trains the sensor encoder on BEV map segmentation (the paper's first stage),
@@ -35,7 +35,8 @@ from bevtraj.train.sensor_stage import (
     pretrain_sensor_encoder,
 )
 
-DEFAULT_PRETRAIN: Final = PretrainPlan()
+DEFAULT_PRETRAIN: Final = PretrainPlan(epochs=2)
+"""Two epochs: the BEV they give was worth more to BEVTraj than one or three (docs/training.md)."""
 WALL_BUDGET_S: Final = 15 * 60
 """The time the demo is sized for on two idle CPU cores; only warned about (budgets are steps)."""
 PAPER_COLUMNS: tuple[str, ...] = ("minADE5", "minADE10", "minFDE1", "minFDE10", "MissRate")
@@ -67,7 +68,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     parser.add_argument("--plots", type=int, default=6, metavar="N", help="prediction PNGs to write")
     parser.add_argument(
-        "--pretrain-epochs", type=int, default=PretrainPlan.epochs, metavar="N", help="sensor pre-training"
+        "--pretrain-epochs",
+        type=int,
+        default=DEFAULT_PRETRAIN.epochs,
+        metavar="N",
+        help="sensor pre-training epochs",
     )
     parser.add_argument("--no-progress", action="store_true", help="hide progress bars")
     parser.set_defaults(func=run)

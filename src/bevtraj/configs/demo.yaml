@@ -2,9 +2,10 @@
 # steps (never a wall-clock budget: the same seed gives the same table on the same kind of CPU).
 # The demo trains this twice, BEVTraj (LiDAR + cameras; the sensor encoder pre-trained on map
 # segmentation and kept fixed) and the trajectory-only variant (model.use_bev=false), with the same
-# recipe, plus the plain MLP of mlp.yaml and the HD-map baseline of hdmap.yaml; about 15 minutes on
-# two CPU cores in all (the runs without sensors train in a second process beside the sensor lane,
-# one thread each).
+# recipe, plus the plain MLP of mlp.yaml and the HD-map baseline of hdmap.yaml; about 13 minutes on
+# two idle CPU cores in all, sized to stay inside 15 (the runs without sensors train in a second
+# process beside the sensor lane, one thread each). 1,000 steps: docs/training.md, "The demo sized
+# to its 15 minutes".
 extends: tiny
 data:
   root: demo_out/world
@@ -21,11 +22,11 @@ optim:
   lr: 1.0e-3
   final_lr: 5.0e-5
   warmup_steps: 30
-  schedule_steps: 450
+  schedule_steps: 1000
 train:
   max_epochs: -1
-  max_steps: 450
-  val_every_n_steps: 150
+  max_steps: 1000
+  val_every_n_steps: 250
   num_sanity_val_steps: 0
   log_every_n_steps: 10
   out_dir: demo_out/runs
