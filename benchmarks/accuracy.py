@@ -1,4 +1,4 @@
-"""Accuracy benchmark: the demo's comparison on a larger world, by steps (about 55 min, 2 CPU cores).
+"""Accuracy benchmark: the demo's comparison on a larger world, by steps (35-45 min, 2 CPU cores).
 
 Generates a larger embedded world (300 train / 60 val scenes), pre-trains the sensor encoder for one
 epoch of its frames, trains the plain MLP (6,000 steps of 32), the HD-map baseline (map within
@@ -48,6 +48,7 @@ HDMAP: tuple[str, ...] = (
     f"optim.schedule_steps={HDMAP_STEPS}",
     "train.val_every_n_steps=500",
 )
+WALL_BUDGET_S = 60 * 60  # the issue's bound for this benchmark on two idle CPU cores
 TARGETS: tuple[tuple[str, str, float], ...] = (
     ("minFDE10", "constant velocity", 0.25),
     ("minFDE10", "trajectory-only", 0.75),
@@ -71,6 +72,7 @@ def main() -> int:
         bevtraj_overrides=BEVTRAJ,
         mlp_overrides=MLP,
         hdmap_overrides=HDMAP,
+        wall_budget_s=WALL_BUDGET_S,
     )
     scores = payload["scores"]
     bev = scores["BEVTraj"]

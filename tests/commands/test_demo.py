@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from bevtraj.commands.demo import (
     WALL_BUDGET_S,
     PictureJob,
@@ -76,3 +78,9 @@ def test_a_demo_past_its_wall_clock_budget_warns_and_one_within_it_does_not() ->
     assert wall_clock_warning(30.0, budget_s=60.0) is None
     line = wall_clock_warning(WALL_BUDGET_S + 90.0)
     assert line is not None and "16.5 min" in line and "15 min" in line
+
+
+def test_a_wall_clock_budget_that_is_not_positive_is_refused_before_any_work(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="wall_budget_s"):
+        run_comparison(tmp_path / "out", overrides=TOY, progress=False, wall_budget_s=0.0)
+    assert not (tmp_path / "out").exists()

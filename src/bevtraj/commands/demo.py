@@ -117,6 +117,7 @@ def run_comparison(
     bevtraj_overrides: Sequence[str] = (),
     mlp_overrides: Sequence[str] = (),
     hdmap_overrides: Sequence[str] = (),
+    wall_budget_s: float = WALL_BUDGET_S,
 ) -> dict[str, Any]:
     """Generate the world, pre-train the sensor encoder, train every model, score, plot, report.
 
@@ -134,10 +135,13 @@ def run_comparison(
         bevtraj_overrides: Overrides of the BEVTraj configs only (both variants, the upper bound).
         mlp_overrides: Overrides of the MLP config only.
         hdmap_overrides: Overrides of the HD-map config only.
+        wall_budget_s: The time the run is sized for; a longer run ends its report with a warning.
 
     Returns:
         The results.json payload (scores per model with the paper's columns, steps, timings).
     """
+    if not wall_budget_s > 0:
+        raise ValueError(f"run_comparison: wall_budget_s must be > 0 seconds, got {wall_budget_s}")
     import torch
 
     from bevtraj.baselines import CTRV, ConstantVelocity
@@ -236,7 +240,7 @@ def run_comparison(
         for label, r in runs.items()
     }
     table = results_table(scores)
-    report = _report(table, scores, budgets, seg, clock)
+    report = _report(table, scores, budgets, seg, clock, wall_budget_s)
     print("\n" + report)
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.md").write_text(report + "\n")
@@ -434,6 +438,7 @@ def _report(
     budgets: dict[str, dict[str, int]],
     seg: dict[str, float],
     clock: _Clock,
+    wall_budget_s: float,
 ) -> str:
     lines = ["## bevtraj demo: embedded world, held-out val split", "", table, "", *_ratio_lines(scores)]
     lines.append(
@@ -446,14 +451,14 @@ def _report(
     lines.append(
         "time: " + ", ".join(f"{k} {v:.0f} s" for k, v in clock.laps.items()) + f"; total {clock.total:.0f} s"
     )
-    warning = wall_clock_warning(clock.total)
+    warning = wall_clock_warning(clock.total, wall_budget_s)
     if warning:
         lines.append(warning)
     return "\n".join(lines)
 
 
 def wall_clock_warning(total_s: float, budget_s: float = WALL_BUDGET_S) -> str | None:
-    """A line for a demo that ran past the time it is sized for, else None.
+    """A line for a run that went past the time it is sized for, else None.
 
     Training stops by steps, so the table is the same either way; the line says the machine was
     slower or busier than the one the budgets were sized on.
@@ -461,7 +466,7 @@ def wall_clock_warning(total_s: float, budget_s: float = WALL_BUDGET_S) -> str |
     if total_s <= budget_s:
         return None
     return (
-        f"warning: the demo took {total_s / 60:.1f} min, more than the {budget_s / 60:.0f} min it is sized "
+        f"warning: this run took {total_s / 60:.1f} min, more than the {budget_s / 60:.0f} min it is sized "
         "for on two idle CPU cores (the table does not depend on it: every model trains for its steps)"
     )
 
