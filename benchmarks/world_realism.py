@@ -18,7 +18,14 @@ statistics on every 2nd column of both (differences over 1 s, where nuScenes' bo
 weighs half as much as over 0.5 s). The gap is (sim - real) / real, or
 sim - real in percentage points (pp) for shares.
 
+Ten scenes make an uncertain reference: the agents of one scene share its roads, its traffic and its
+ego. Each real track statistic therefore also gets a 90 % percentile-bootstrap interval over
+``--bootstrap`` resamples of the 10 scenes (the scene is the resampled unit), and the table says
+whether the sim value lies inside it. A row outside its interval is a gap the real sample resolves;
+a row inside it, however large its point gap, is one that 10 scenes cannot tell from noise.
+
     python benchmarks/world_realism.py [--scenes 80] [--preset demo] [--workers 2] [--out DIR] [--json FILE]
+                                       [--bootstrap 400]
 """
 
 from __future__ import annotations
@@ -30,7 +37,7 @@ import os
 import sys
 import tempfile
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -51,6 +58,8 @@ ROOT = Path(__file__).resolve().parents[1]
 DEMO_TRAIN_SCENES = int(load_config("demo").data.options["num_scenes"]["train"])
 """Scenes of the demo's train split (the packaged ``demo`` config)."""
 REAL = Path(os.environ.get("BEVTRAJ_REAL_DATA", ROOT.parent / "shared" / "data" / "real"))
+DEFAULT_RESAMPLES = 400
+"""Scene resamples behind the real values' intervals (about 0.1 s each on 2 CPU cores)."""
 V, P, C, O = AgentType.VEHICLE, AgentType.PEDESTRIAN, AgentType.CYCLIST, AgentType.OTHER
 
 
@@ -316,15 +325,31 @@ def sim_statistics(
     return tracks, track_statistics(g10), sensor_statistics(frames, sensor_xy), gen_s
 
 
-def real_statistics(real: Path) -> tuple[dict[str, float], dict[str, float | str], int]:
-    """(track stats on nuScenes-mini keyframes, sensor stats of the demo keyframe, scene count)."""
+def real_statistics(
+    real: Path, resamples: int = 0
+) -> tuple[dict[str, float], dict[str, float | str], int, dict[str, tuple[float, float]]]:
+    """(track stats on nuScenes-mini keyframes, sensor stats of the demo keyframe, scene count,
+    the track stats' scene-bootstrap intervals: see ``scene_intervals``)."""
     src = make_source("scenarionet", root=real / "scenarionet_nuscenes_mini")
     scenes: list[Scene] = [src.load_scene(n) for n in src.scene_names("all")]
-    tracks = with_one_hz(
-        track_statistics([st.track_grid(s) for s in scenes]), [st.track_grid(s, stride=2) for s in scenes]
-    )
+    g2 = [st.track_grid(s) for s in scenes]
+    g1 = [st.track_grid(s, stride=2) for s in scenes]
+    tracks = with_one_hz(track_statistics(g2), g1)
     frame, sensor_xy = load_real_keyframe(real / "mmdet3d_nuscenes_demo" / "demo" / "data" / "nuscenes")
-    return tracks, sensor_statistics([(frame, True)], sensor_xy), len(scenes)
+    intervals = scene_intervals(g2, g1, resamples) if resamples > 0 else {}
+    return tracks, sensor_statistics([(frame, True)], sensor_xy), len(scenes), intervals
+
+
+def scene_intervals(
+    grids: list[st.TrackGrid], grids_1hz: list[st.TrackGrid], resamples: int
+) -> dict[str, tuple[float, float]]:
+    """The 90 % interval of every track statistic over resamples of whole scenes
+    (:func:`bevtraj.data.statistics.scene_bootstrap`)."""
+
+    def statistic(pick: Sequence[int]) -> dict[str, float]:
+        return with_one_hz(track_statistics([grids[i] for i in pick]), [grids_1hz[i] for i in pick])
+
+    return st.scene_bootstrap(statistic, len(grids), resamples)
 
 
 def _fmt(value: Any, row: Row) -> str:
@@ -355,13 +380,39 @@ def gap(sim: Any, real: Any, row: Row, pixels: tuple[float, float] | None = None
     return f"{100 * (sim - real) / abs(real):+.0f} %"
 
 
+def interval_cells(sim: Any, bounds: tuple[float, float] | None, row: Row) -> tuple[str, str]:
+    """The real value's interval as text and whether the sim value lies inside it (empty cells
+    where no interval was taken: sensor rows, counts, ``--bootstrap 0``)."""
+    if bounds is None or row.kind == "text" or not all(math.isfinite(b) for b in bounds):
+        return "", ""
+    lo, hi = bounds
+    text = f"{_fmt(lo, row)} – {_fmt(hi, row)}"
+    if not (isinstance(sim, float) and math.isfinite(sim)):
+        return text, "n/a"
+    return text, "yes" if lo <= sim <= hi else "no"
+
+
+COUNT_KEYS: frozenset[str] = frozenset({"windows", "tracks_vehicle"})
+"""Rows that count the sample itself: an interval of them says nothing about realism."""
+
+
 def table(
-    sim: dict[str, Any], sim10: dict[str, Any], real: dict[str, Any], preset: str = "demo"
+    sim: dict[str, Any],
+    sim10: dict[str, Any],
+    real: dict[str, Any],
+    preset: str = "demo",
+    intervals: dict[str, tuple[float, float]] | None = None,
 ) -> tuple[str, list[dict[str, Any]]]:
-    """The Markdown table and its rows as dicts (for ``--json``)."""
+    """The Markdown table and its rows as dicts (for ``--json``).
+
+    ``intervals``: the real track statistics' scene-bootstrap intervals (``scene_intervals``), shown
+    with whether the sim value lies inside; None or empty leaves those columns empty.
+    """
+    intervals = intervals or {}
     lines = [
-        f"| statistic | measured at | sim ({preset} preset) | real (nuScenes) | gap | sim @ 10 Hz |",
-        "|---|---|---|---|---|---|",
+        f"| statistic | measured at | sim ({preset} preset) | real (nuScenes) | gap | "
+        "real, 90 % interval over scene resamples | sim inside | sim @ 10 Hz |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     records = []
     for row in ROWS:
@@ -370,13 +421,16 @@ def table(
         s10 = sim10[row.key] if native else None
         pixels = (sim.get("camera_pixels", math.nan), real.get("camera_pixels", math.nan))
         g = gap(s, r, row, pixels if row.kind == "text" else None)
+        bounds = None if row.key in COUNT_KEYS else intervals.get(row.key)
+        span, inside = interval_cells(s, bounds, row)
         lines.append(
-            f"| {row.label} | {row.rate} | {_fmt(s, row)} | {_fmt(r, row)} | {g} | "
+            f"| {row.label} | {row.rate} | {_fmt(s, row)} | {_fmt(r, row)} | {g} | {span} | {inside} | "
             f"{_fmt(s10, row) if native else ''} |"
         )
         records.append(
             {"key": row.key, "label": row.label, "rate": row.rate, "kind": row.kind, "unit": row.unit}
             | {"sim": s, "real": r, "gap": g, "sim_10hz": s10}
+            | {"real_interval": list(bounds) if bounds is not None else None, "sim_inside": inside or None}
         )
     return "\n".join(lines), records
 
@@ -398,7 +452,19 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=None, help="keep the generated world here")
     parser.add_argument("--json", type=Path, default=None, help="also write the rows to this JSON file")
     parser.add_argument("--real", type=Path, default=REAL, help="the shared real-data folder")
+    parser.add_argument(
+        "--bootstrap",
+        type=int,
+        default=DEFAULT_RESAMPLES,
+        help=f"scene resamples for the real values' 90 %% intervals (default {DEFAULT_RESAMPLES}; 0: none)",
+    )
     args = parser.parse_args(argv)
+    if args.scenes < 1:
+        parser.error(f"--scenes must be at least 1, got {args.scenes}")
+    if args.workers < 1:
+        parser.error(f"--workers must be at least 1, got {args.workers}")
+    if args.bootstrap < 0:
+        parser.error(f"--bootstrap must be 0 or more, got {args.bootstrap}")
     t0 = time.perf_counter()
     if args.out is not None:
         sim_tracks, sim10, sim_sensors, gen_s = sim_statistics(
@@ -411,13 +477,14 @@ def main(argv: list[str] | None = None) -> None:
             )
     sim: dict[str, Any] = {**sim_tracks, **sim_sensors}
     real: dict[str, Any] = {}
+    intervals: dict[str, tuple[float, float]] = {}
     n_real = 0
     if (args.real / "scenarionet_nuscenes_mini").is_dir() and (args.real / "mmdet3d_nuscenes_demo").is_dir():
-        real_tracks, real_sensors, n_real = real_statistics(args.real)
+        real_tracks, real_sensors, n_real, intervals = real_statistics(args.real, args.bootstrap)
         real = {**real_tracks, **real_sensors}
     else:
         print(f"real data not found under {args.real}: the real column is empty", file=sys.stderr)
-    text, records = table(sim, sim10, real, args.preset)
+    text, records = table(sim, sim10, real, args.preset, intervals)
     print(
         f"sim: {args.scenes} {args.preset}-preset scenes "
         f"(generated in {gen_s:.0f} s, {args.workers} workers) | "
@@ -426,7 +493,13 @@ def main(argv: list[str] | None = None) -> None:
     print(text)
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        payload = {"scenes": args.scenes, "preset": args.preset, "real_scenes": n_real, "rows": records}
+        payload = {
+            "scenes": args.scenes,
+            "preset": args.preset,
+            "real_scenes": n_real,
+            "bootstrap_resamples": args.bootstrap if intervals else 0,
+            "rows": records,
+        }
         args.json.write_text(json.dumps(payload, indent=2, default=float) + "\n")
 
 

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections.abc import Sequence
 
 import numpy as np
 import pytest
@@ -212,3 +214,39 @@ def test_mean_saturation() -> None:
 def test_percentile_of_nothing_is_nan() -> None:
     assert math.isnan(st.percentile(np.zeros(0), 50))
     assert st.percentile(np.array([1.0, 2.0, 3.0, 4.0, 5.0]), 50) == 3.0
+
+
+def test_scene_bootstrap_matches_the_enumerated_bootstrap_distribution() -> None:
+    # Three scenes: the 27 equally likely resamples give the exact bootstrap distribution of the
+    # mean; its 5 % and 95 % quantiles lie far from any atom boundary, so the Monte Carlo interval
+    # must hit them exactly.
+    values = np.array([0.0, 1.0, 5.0])
+    exact = [values[list(c)].mean() for c in itertools.product(range(3), repeat=3)]
+    lo, hi = np.quantile(exact, [0.05, 0.95], method="inverted_cdf")
+    got = st.scene_bootstrap(lambda pick: {"mean": float(values[list(pick)].mean())}, 3, 20_000)
+    assert got["mean"] == pytest.approx((lo, hi))
+    assert (lo, hi) == pytest.approx((1 / 3, 11 / 3))
+
+
+def test_scene_bootstrap_resamples_scenes_not_windows() -> None:
+    # Two scenes of 100 windows, all standing in one and none in the other: a resample of scenes
+    # is both scenes of one kind a quarter of the time each, so the pooled share's 90 % interval is
+    # the whole [0, 1]; resampling the 200 windows would give about 0.44 .. 0.56.
+    stand = [np.zeros(100), np.ones(100)]
+
+    def share(pick: Sequence[int]) -> dict[str, float]:
+        return {"standing": float(np.concatenate([stand[i] for i in pick]).mean())}
+
+    got = st.scene_bootstrap(share, 2, 400, seed=3)
+    assert got["standing"] == (0.0, 1.0)
+    assert st.scene_bootstrap(share, 2, 400, seed=3) == got  # seeded: the same intervals again
+
+
+def test_scene_bootstrap_refuses_what_it_cannot_resample() -> None:
+    one = {"x": 1.0}
+    with pytest.raises(ValueError, match="num_scenes >= 2"):
+        st.scene_bootstrap(lambda pick: one, 1, 100)
+    with pytest.raises(ValueError, match="resamples >= 1"):
+        st.scene_bootstrap(lambda pick: one, 3, 0)
+    with pytest.raises(ValueError, match="0 < level < 1"):
+        st.scene_bootstrap(lambda pick: one, 3, 100, level=1.0)

@@ -15,9 +15,11 @@ P = LiDAR points.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.stats import bootstrap
 
 from bevtraj.conventions import AgentType
 from bevtraj.data.schema import Scene
@@ -437,3 +439,52 @@ def percentile(values: NDArray, q: float) -> float:
     """``np.percentile`` (linear) that gives NaN for no values."""
     v = np.asarray(values, dtype=np.float64).reshape(-1)
     return float(np.percentile(v, q)) if v.size else float("nan")
+
+
+def scene_bootstrap(
+    statistic: Callable[[Sequence[int]], dict[str, float]],
+    num_scenes: int,
+    resamples: int,
+    level: float = 0.9,
+    seed: int = 0,
+) -> dict[str, tuple[float, float]]:
+    """Percentile-bootstrap intervals of statistics pooled over scenes, resampling whole scenes.
+
+    The agents and windows of one scene share its roads, its traffic and its ego, so they are not
+    independent samples: a value pooled from a few scenes is far less certain than its window
+    count suggests. Here the scene is the resampled unit (``scipy.stats.bootstrap`` over the scene
+    indices, ``method="percentile"``).
+
+    Args:
+        statistic: Scene indices (with repeats) -> named values pooled over those scenes. Every call
+            must return the same keys.
+        num_scenes: Scenes to resample from (at least 2).
+        resamples: Bootstrap resamples (at least 1).
+        level: Confidence level of the two-sided interval, in (0, 1).
+        seed: Seed of the resampling.
+
+    Returns:
+        Per key, the (low, high) interval; NaN where a resample left the value undefined.
+    """
+    if num_scenes < 2 or resamples < 1 or not 0.0 < level < 1.0:
+        raise ValueError(
+            f"scene_bootstrap needs num_scenes >= 2, resamples >= 1 and 0 < level < 1; "
+            f"got {num_scenes}, {resamples}, {level}"
+        )
+    keys = sorted(statistic(list(range(num_scenes))))
+
+    def vector(idx: NDArray) -> NDArray:
+        values = statistic([int(i) for i in idx])
+        return np.array([values[k] for k in keys], dtype=np.float64)
+
+    res = bootstrap(
+        (np.arange(num_scenes),),
+        vector,
+        vectorized=False,
+        n_resamples=resamples,
+        confidence_level=level,
+        method="percentile",
+        random_state=seed,
+    )
+    lo, hi = (np.atleast_1d(b) for b in res.confidence_interval)
+    return {k: (float(a), float(b)) for k, a, b in zip(keys, lo, hi, strict=True)}
