@@ -12,9 +12,10 @@ that row's checkpoint with its own setting.
     .venv/bin/python benchmarks/recipe_ablation.py [--out DIR] [--rows 0,1] [--threads 2] [key=value ...]
 
 Two lanes on a 2-core machine (the README's run, at the demo's 450 steps of then: about 26
-minutes; the demo's 1,000 steps now take about twice that): ``--rows 0,1,13,2,3,4,6
---threads 1 --out A`` beside ``--rows 5,7,8,9,10,11,12 --threads 1 --out B`` (row 13 scores row 1's
-checkpoint, so it follows row 1 in its lane).
+minutes for rows 0-13; the demo's 1,000 steps now take about twice that): ``--rows
+0,1,13,2,3,4,6,14 --threads 1 --out A`` beside ``--rows 5,7,8,9,10,11,12,15,16 --threads 1 --out B``
+(row 13 scores row 1's checkpoint, so it follows row 1 in its lane). Rows 14-16 were added after
+that run; their measurements with the sensor BEV are in docs/training.md.
 """
 
 from __future__ import annotations
@@ -58,6 +59,9 @@ ROWS: dict[str, tuple[str, ...]] = {
     "+ no BEV reduction": ("model.bev_reduction=none",),
     "+ learned goal center": ("model.decoder.goal_center=learned",),
     "- top mode of least expected error (argmax probability)": ("model.top_mode=probability",),
+    "+ goal offsets relative to the speed": ("model.decoder.goal_offset=speed",),
+    "+ SGCP attends to the agents too": ("model.decoder.sgcp_context=true",),
+    "+ relaxed winner-takes-all goals (0.05)": ("model.loss.goal_relax=0.05",),
 }
 """Row label -> overrides on top of the demo config with the label-raster BEV."""
 

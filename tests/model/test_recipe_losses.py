@@ -189,6 +189,47 @@ def test_goal_loss_given_index_differs_from_nearest() -> None:
     assert goals.grad[0, 2].abs().sum() > 0 and goals.grad[0, :2].abs().sum() == 0
 
 
+@pytest.mark.parametrize("form", ["squared", "smooth_l1"])
+def test_relaxed_goal_loss_matches_reference(form: str) -> None:
+    # Relaxed WTA: the nearest goal weighs 1 - eps, each of the other K - 1 eps / (K - 1).
+    gt, mask = _gt(), _mask()
+    goals = torch.randn(B, K, 2, generator=torch.Generator().manual_seed(11), dtype=torch.float64) * 3.0
+    final, has = final_position(gt, mask)
+    eps, beta = 0.2, 0.7
+    got = goal_loss(goals, final, has, form, None, beta, relax=eps)
+
+    gn, gtn = goals.numpy(), gt.numpy()
+    terms = []
+    for b, f in {0: gtn[0, T - 1], 1: gtn[1, 4]}.items():
+        dist = [np.linalg.norm(gn[b, j] - f) for j in range(K)]
+        errs = []
+        for j in range(K):
+            d = gn[b, j] - f
+            errs.append(
+                float((d**2).sum()) if form == "squared" else _smooth_l1(d[0], beta) + _smooth_l1(d[1], beta)
+            )
+        win = int(np.argmin(dist))
+        terms.append((1 - eps) * errs[win] + eps / (K - 1) * (sum(errs) - errs[win]))
+    assert got.item() == pytest.approx(np.mean(terms), rel=1e-12)
+    # eps = 0 is the plain winner-takes-all loss.
+    assert goal_loss(goals, final, has, form, None, beta, relax=0.0).item() == pytest.approx(
+        goal_loss(goals, final, has, form, None, beta).item(), rel=1e-15
+    )
+
+
+def test_relaxed_goal_loss_moves_every_goal_toward_the_truth() -> None:
+    final = torch.tensor([[10.0, 0.0]], dtype=torch.float64)
+    has = torch.tensor([True])
+    goals = torch.tensor([[[0.0, 0.0], [9.0, 0.0], [-30.0, 0.0]]], dtype=torch.float64, requires_grad=True)
+    goal_loss(goals, final, has, "smooth_l1", relax=0.1).backward()
+    assert goals.grad is not None
+    # Descent moves each goal toward x = 10: the dead goal behind the target too, gently.
+    step = -goals.grad[0, :, 0]
+    assert (step > 0).all()
+    assert step[1] > step[2]  # the winner (|dx| = 1, in the SmoothL1 kink) is pulled hardest
+    assert step[2] == pytest.approx(0.1 / 2)  # SmoothL1 slope 1 at |dx| = 40, times eps / (K - 1)
+
+
 # ---------- winner-takes-all ----------
 
 

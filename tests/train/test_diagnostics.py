@@ -19,6 +19,7 @@ from bevtraj.train.diagnostics import (
     loss_gradient_norms,
     mode_agreement,
     mode_entropy,
+    modes_behind,
     sigma_statistics,
 )
 
@@ -231,3 +232,16 @@ def test_goal_response_nan_without_goals_or_with_one_target() -> None:
     assert math.isnan(goal_response(_goal_pred(None), batch))
     batch.agents_future_valid[1:, 0] = False
     assert math.isnan(goal_response(_goal_pred(final[:, None].expand(-1, K, 2)), batch))
+
+
+# ---------- modes_behind ----------
+
+
+def test_modes_behind_counts_final_means_more_than_5_m_behind() -> None:
+    trajs = torch.zeros(2, K, T, 5)
+    trajs[0, 0, -1, 0] = -5.5  # behind
+    trajs[0, 1, -1, 0] = -4.9  # within the margin
+    trajs[1, 2, -1, 0] = -40.0  # behind
+    trajs[1, 1, 1, 0] = -40.0  # behind only midway: its end is what counts
+    pred = Prediction(trajs=trajs, probs=torch.full((2, K), 1.0 / K))
+    assert modes_behind(pred) == pytest.approx(2 / (2 * K))

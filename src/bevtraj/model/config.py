@@ -34,6 +34,15 @@ one):
     offsets from: ``"cv"``, the constant-velocity end point, or ``"learned"``, an end point regressed
     from the target's history and scene feature and trained on every sample
     (:class:`~bevtraj.model.decoder.anchor.LearnedCenter`, ``loss.center_weight``).
+  * ``decoder.goal_offset``: with ``anchor="goal"``, how SGCP's goal head gives each goal's offset
+    from that origin: ``"metres"`` (an offset in metres) or ``"speed"``: a part relative to the
+    constant-velocity distance ``|v| H`` plus a part in metres
+    (:func:`~bevtraj.model.decoder.anchor.speed_scaled_offsets`), so one mode can mean "stop
+    halfway" or "turn left" at every speed, and an offset learned for fast targets no longer lands
+    behind a standing one.
+  * ``decoder.sgcp_context``: with BEV, SGCP's mode queries cross-attend to the scene context C (the
+    encoded agents) as well as to the BDA tokens (paper: the BDA tokens only, so the goals see the
+    other agents only as far as the BEV shows them; the trajectory-only variant attends to C).
   * ``decoder.cumulative``: ITP's per-step outputs are displacements summed over time.
   * ``decoder.steps_per_token``: ITP / ITR tokens stand for this many steps (paper: 1).
   * ``loss``: see :class:`LossConfig` (``recipe``, ``shared_winner``, ``goal_loss``).
@@ -83,6 +92,10 @@ class DecoderConfig:
         anchor_init_m: SGCP off only: the learnable per-mode anchors start uniform in this radius.
         anchor: ``"none"`` or ``"goal"`` (see the module docstring).
         goal_center: ``"cv"`` or ``"learned"`` (see the module docstring; needs ``anchor="goal"``).
+        goal_offset: ``"metres"`` or ``"speed"`` (see the module docstring; ``"speed"`` needs
+            ``anchor="goal"`` and SGCP).
+        sgcp_context: SGCP's mode queries also attend to the scene context C (see the module
+            docstring; needs SGCP and BEV).
         cumulative: ITP per-step outputs are displacements summed over time.
         steps_per_token: Future steps each ITP / ITR token stands for (paper: 1, a token per step;
             5 = 2 Hz tokens, 5x fewer decoder tokens; every step is still predicted).
@@ -107,6 +120,8 @@ class DecoderConfig:
     anchor_init_m: float = 20.0
     anchor: str = "none"
     goal_center: str = "cv"
+    goal_offset: str = "metres"
+    sgcp_context: bool = False
     cumulative: bool = False
     steps_per_token: int = 1
     bev_attention: str = "deformable"
@@ -114,6 +129,7 @@ class DecoderConfig:
 
 ANCHORS: tuple[str, ...] = ("none", "goal")
 GOAL_CENTERS: tuple[str, ...] = ("cv", "learned")
+GOAL_OFFSETS: tuple[str, ...] = ("metres", "speed")
 LOSS_RECIPES: tuple[str, ...] = ("paper", "wta")
 GOAL_LOSSES: tuple[str, ...] = ("squared", "smooth_l1")
 MODE_TARGETS: tuple[str, ...] = ("posterior", "best")
@@ -134,6 +150,10 @@ class LossConfig:
         shared_winner: wta: one winner, picked on the final layer, for every layer and the goals
             (False: each layer picks its own, and the goal loss takes the nearest goal).
         goal_loss: ``"squared"`` (paper: squared L2) or ``"smooth_l1"`` of the goal error.
+        goal_relax: Relaxed winner-takes-all for the goals (Rupprecht et al., ICCV 2017): the goal
+            nearest to the truth gets weight ``1 - goal_relax`` and every other goal
+            ``goal_relax / (K - 1)``, so a goal that is never the nearest still moves toward the
+            futures instead of staying where it is (a dead mode); 0 (paper): only the nearest.
         mode_target: paper recipe: the mode probabilities are trained toward the likelihood
             ``"posterior"`` (paper, KL) or toward the ``"best"`` mode (least ADE + FDE, cross-entropy).
         goal_weight, disp_weight, dense_weight: Goal, displacement and dense-future weights.
@@ -147,6 +167,7 @@ class LossConfig:
     recipe: str = "paper"
     shared_winner: bool = True
     goal_loss: str = "squared"
+    goal_relax: float = 0.0
     mode_target: str = "posterior"
     goal_weight: float = 15.0
     center_weight: float = 15.0
@@ -256,6 +277,7 @@ def validate_config(cfg: ModelConfig) -> None:
     choices = (
         ("decoder.anchor", cfg.decoder.anchor, ANCHORS),
         ("decoder.goal_center", cfg.decoder.goal_center, GOAL_CENTERS),
+        ("decoder.goal_offset", cfg.decoder.goal_offset, GOAL_OFFSETS),
         ("bev_reduction", cfg.bev_reduction, BEV_REDUCTIONS),
         ("loss.recipe", cfg.loss.recipe, LOSS_RECIPES),
         ("loss.goal_loss", cfg.loss.goal_loss, GOAL_LOSSES),
@@ -266,6 +288,20 @@ def validate_config(cfg: ModelConfig) -> None:
     for name, value, allowed in choices:
         if value not in allowed:
             raise ValueError(f"ModelConfig.{name} must be one of {allowed}, got {value!r}")
+    if cfg.decoder.goal_offset == "speed" and (cfg.decoder.anchor != "goal" or not cfg.sgcp):
+        raise ValueError(
+            "ModelConfig.decoder.goal_offset='speed' needs decoder.anchor='goal' and sgcp=true "
+            f"(got anchor {cfg.decoder.anchor!r}, sgcp {cfg.sgcp}): it shapes SGCP's goal offsets "
+            "from the constant-velocity end point; set decoder.goal_offset=metres otherwise"
+        )
+    if cfg.decoder.sgcp_context and not (cfg.sgcp and cfg.use_bev):
+        raise ValueError(
+            "ModelConfig.decoder.sgcp_context=true needs sgcp=true and use_bev=true "
+            f"(got sgcp {cfg.sgcp}, use_bev {cfg.use_bev}): without BEV, SGCP attends to the scene "
+            "context already; set decoder.sgcp_context=false"
+        )
+    if not 0.0 <= cfg.loss.goal_relax < 1.0:
+        raise ValueError(f"ModelConfig.loss.goal_relax must be in [0, 1), got {cfg.loss.goal_relax}")
     if cfg.decoder.goal_center == "learned" and cfg.decoder.anchor != "goal":
         raise ValueError(
             "ModelConfig.decoder.goal_center='learned' needs decoder.anchor='goal' "

@@ -74,8 +74,9 @@ def goal_loss(
     form: str = "squared",
     index: torch.Tensor | None = None,
     beta: float = 1.0,
+    relax: float = 0.0,
 ) -> torch.Tensor:
-    """Goal regression of one goal per sample, mean over valid samples.
+    """Goal regression of the winning goal per sample (relaxed: every goal), mean over valid samples.
 
     Args:
         goals: (B, K, 2) predicted goals.
@@ -84,15 +85,24 @@ def goal_loss(
         form: ``"squared"`` (paper: squared L2) or ``"smooth_l1"`` (SmoothL1 per coordinate, summed).
         index: (B,) the goal to train per sample, or None for the one nearest to ``final`` (paper).
         beta: SmoothL1 transition (metres).
+        relax: Relaxed winner-takes-all: the winner's error weighs ``1 - relax`` and each other
+            goal's ``relax / (K - 1)`` (``LossConfig.goal_relax``; 0: the winner only).
     """
     if index is None:
         index = (goals.detach() - final[:, None]).norm(dim=-1).argmin(dim=1)
-    picked = goals[torch.arange(goals.shape[0], device=goals.device), index]  # (B, 2)
+    k = goals.shape[1]
+    if relax == 0.0 or k == 1:  # the winner alone
+        goals = goals[torch.arange(goals.shape[0], device=goals.device), index][:, None]  # (B, 1, 2)
     if form == "squared":
-        err = ((picked - final) ** 2).sum(-1)
+        err = ((goals - final[:, None]) ** 2).sum(-1)  # (B, K) or (B, 1)
     else:
-        err = F.smooth_l1_loss(picked, final, reduction="none", beta=beta).sum(-1)
-    return torch.where(has, err, torch.zeros_like(err)).sum() / _safe_count(has)
+        err = F.smooth_l1_loss(goals, final[:, None].expand_as(goals), reduction="none", beta=beta).sum(-1)
+    if err.shape[1] == 1:
+        per = err[:, 0]
+    else:
+        win = F.one_hot(index, k).to(err.dtype)
+        per = (((1.0 - relax) * win + relax / (k - 1) * (1.0 - win)) * err).sum(-1)
+    return torch.where(has, per, torch.zeros_like(per)).sum() / _safe_count(has)
 
 
 def displacement_loss(
@@ -307,7 +317,7 @@ def bevtraj_loss(pred: Prediction, batch: Batch, cfg: LossConfig) -> dict[str, t
     if pred.goals is not None:
         fde_pred = require_aux(aux.goal_fde, "goal_fde")
         out["goal"] = cfg.goal_weight * goal_loss(
-            pred.goals, final, has, cfg.goal_loss, winner, cfg.smooth_l1_beta
+            pred.goals, final, has, cfg.goal_loss, winner, cfg.smooth_l1_beta, cfg.goal_relax
         )
         out["disp"] = cfg.disp_weight * displacement_loss(
             fde_pred, pred.goals, final, has, cfg.smooth_l1_beta

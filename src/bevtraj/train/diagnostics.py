@@ -7,7 +7,9 @@
 * :func:`sigma_statistics`: the spread the model claims for its best mode;
 * :func:`goal_response`: how much the goal proposals move with the input, against how much the
   ground truth does (near 0: the goals are fixed offsets from the constant-velocity end point,
-  the same for every target, which is what the tiny model learns first).
+  the same for every target, which is what the tiny model learns first);
+* :func:`modes_behind`: the share of modes that end well behind the target, guesses that a
+  vehicle's future almost never needs (offsets learned for fast targets, applied to standing ones).
 """
 
 from __future__ import annotations
@@ -133,10 +135,27 @@ def goal_response(pred: Prediction, batch: Batch) -> float:
     return float(goals.std(dim=0).mean()) / scale
 
 
+BEHIND_M = 5.0
+"""A mode whose final mean lies more than this far behind the target (target-frame x) is behind."""
+
+
+def modes_behind(pred: Prediction) -> float:
+    """Share of all modes (over the batch) whose final mean has target-frame x < -``BEHIND_M``."""
+    end_x = pred.trajs.detach()[:, :, -1, 0]
+    return float((end_x < -BEHIND_M).float().mean())
+
+
 def mode_entropy(probs: torch.Tensor) -> float:
     """Mean entropy (nats) of the mode distributions: log K when uniform, 0 when one-hot."""
     p = probs.detach().clamp(min=1e-12)
     return float(-(p * p.log()).sum(-1).mean())
 
 
-__all__ = ["goal_response", "loss_gradient_norms", "mode_agreement", "mode_entropy", "sigma_statistics"]
+__all__ = [
+    "goal_response",
+    "loss_gradient_norms",
+    "mode_agreement",
+    "mode_entropy",
+    "modes_behind",
+    "sigma_statistics",
+]

@@ -28,6 +28,7 @@ from bevtraj.train.diagnostics import (
     loss_gradient_norms,
     mode_agreement,
     mode_entropy,
+    modes_behind,
     sigma_statistics,
 )
 from bevtraj.train.optimizer import adamw, mixed_precision
@@ -172,6 +173,7 @@ class BEVTrajModule(pl.LightningModule):
         cheap = {**mode_agreement(pred, batch), **sigma_statistics(pred, batch)}
         cheap["mode_entropy"] = mode_entropy(pred.probs)
         cheap["goal_response"] = goal_response(pred, batch)
+        cheap["modes_behind"] = modes_behind(pred)
         for name, value in cheap.items():
             if math.isfinite(value):
                 self.log(f"diag/{name}", value, batch_size=b)

@@ -43,6 +43,33 @@ def constant_velocity_end(velocity: torch.Tensor, steps: int, dt: float) -> torc
     return (velocity * (steps * dt))[:, None, :]
 
 
+GOAL_OFFSET_DIMS: dict[str, int] = {"metres": 2, "speed": 4}
+"""Outputs of SGCP's goal head per mode for each ``decoder.goal_offset``."""
+
+
+def speed_scaled_offsets(
+    raw: torch.Tensor, velocity: torch.Tensor, steps: int, dt: float, scale_m: float
+) -> torch.Tensor:
+    """Goal offsets with a part that scales with the target's speed (``goal_offset="speed"``).
+
+    ``offset_k = r_k |v| H + a_k scale_m``: ``r_k`` is relative to the constant-velocity distance
+    ``|v| H`` (a mode that stops halfway, ``r = (-0.5, 0)``, does so at every speed), ``a_k`` is in
+    units of ``scale_m`` metres (what a standing target can still do: start).
+
+    Args:
+        raw: (B, K, 4) goal-head outputs ``(r_x, r_y, a_x, a_y)``.
+        velocity: (B, 2) current velocity (target frame, m/s).
+        steps: Future steps T.
+        dt: Step length (s).
+        scale_m: Metres per unit of ``a``.
+
+    Returns:
+        (B, K, 2) offsets in metres (target frame).
+    """
+    distance = velocity.norm(dim=-1) * (steps * dt)  # (B,)
+    return raw[..., :2] * distance[:, None, None] + raw[..., 2:] * scale_m
+
+
 class LearnedCenter(nn.Module):
     """A learned end point for the goals to be offsets from (``decoder.goal_center="learned"``).
 

@@ -21,7 +21,13 @@ from torch import nn
 from bevtraj.conventions import DT, AgentFeature
 from bevtraj.geometry import se2_apply, se2_apply_inverse, se2_rotate
 from bevtraj.model.config import ModelConfig
-from bevtraj.model.decoder.anchor import LearnedCenter, current_velocity, offset_origin
+from bevtraj.model.decoder.anchor import (
+    GOAL_OFFSET_DIMS,
+    LearnedCenter,
+    current_velocity,
+    offset_origin,
+    speed_scaled_offsets,
+)
 from bevtraj.model.scaling import MOTION_SCALE_M, output_scale
 from bevtraj.model.scene_encoder.bda import BEVDeformableAggregation
 from bevtraj.nn.mlp import MLP
@@ -205,7 +211,9 @@ class SparseGoalProposal(nn.Module):
         self.blocks = nn.ModuleList(
             SGCPBlock(d, dec.num_heads, dec.ffn_dim, dec.dropout) for _ in range(dec.sgcp_layers)
         )
-        self.goal_head = MLP(d, d, 2, num_layers=2, activation=nn.ReLU)
+        self.goal_offset = dec.goal_offset
+        self.with_context = dec.sgcp_context
+        self.goal_head = MLP(d, d, GOAL_OFFSET_DIMS[dec.goal_offset], num_layers=2, activation=nn.ReLU)
         self.goal_scale = output_scale(cfg.normalize)
         self.anchored = dec.anchor == "goal"
         self.future_steps = cfg.future_steps
@@ -230,7 +238,7 @@ class SparseGoalProposal(nn.Module):
             target_past: (B, t, F) target rows of ``agents_past``.
             target_valid: (B, t) bool.
             target_to_ego: (B, 3) target-to-ego poses.
-            context: (B, N, D) scene context C (used only without BEV).
+            context: (B, N, D) scene context C (used without BEV, or with ``sgcp_context``).
             context_mask: (B, N) bool, True = valid agent.
             bev: (B, D, H, W) decoder BEV value map, or None (trajectory-only).
             bev_index: (B,) int64 map of each window with ``bev`` (M, D, H, W), one per sensor frame.
@@ -256,13 +264,23 @@ class SparseGoalProposal(nn.Module):
             pe = sine_embedding(positions, q.shape[-1], self.pe_temperature, self.range_m)
             keys, values, padding = out.tokens + self.key_pos(pe), out.tokens, None
             locations = out.locations
+            if self.with_context:  # the agents too: BDA tokens first, then the scene context
+                no_pad = torch.zeros(out.tokens.shape[:2], dtype=torch.bool, device=out.tokens.device)
+                keys = torch.cat((keys, context), dim=1)
+                values = torch.cat((values, context), dim=1)
+                padding = torch.cat((no_pad, ~context_mask), dim=1)
         else:
             keys, values, padding = context, context, ~context_mask
         for block in self.blocks:
             q = block(q, keys, values, padding)
-        goals = self.goal_head(q) * self.goal_scale
+        velocity = current_velocity(target_past)
+        raw = self.goal_head(q)
+        if self.goal_offset == "speed":
+            goals = speed_scaled_offsets(raw, velocity, self.future_steps, DT, self.goal_scale)
+        else:
+            goals = raw * self.goal_scale
         origin, center = offset_origin(
-            self.center, self.anchored, h, context[:, 0], current_velocity(target_past), self.future_steps, DT
+            self.center, self.anchored, h, context[:, 0], velocity, self.future_steps, DT
         )
         if origin is not None:  # goals as offsets from the center or the constant-velocity end point
             goals = goals + origin
