@@ -4,7 +4,9 @@ K learnable mode seeds P (K x D) are modulated by FiLM from the encoded target h
 decoder-side BDA aggregates the BEV around reference points predicted from that history; the mode
 queries cross-attend to the BDA tokens (keys carry the sine PE of each token's position moved into
 the target frame), then self-attend across modes; MLP heads give K goals (target frame, metres) and
-K predicted FDEs.
+K predicted FDEs. Recipe switches (off in the paper): ``decoder.sgcp_context`` adds the scene context
+C to the keys beside the BDA tokens; ``decoder.goal_offset="speed"`` makes part of each goal's offset
+relative to the constant-velocity distance.
 
 Reference points: the chosen history encoding (``sgcp_reference``: target frame, ego frame or both)
 predicts per-token offsets that are added to learnable per-token base points; the result is in the
