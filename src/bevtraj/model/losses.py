@@ -91,13 +91,14 @@ def goal_loss(
     if index is None:
         index = (goals.detach() - final[:, None]).norm(dim=-1).argmin(dim=1)
     k = goals.shape[1]
-    if relax == 0.0 or k == 1:  # the winner alone
+    winner_only = relax == 0.0 or k == 1
+    if winner_only:
         goals = goals[torch.arange(goals.shape[0], device=goals.device), index][:, None]  # (B, 1, 2)
     if form == "squared":
         err = ((goals - final[:, None]) ** 2).sum(-1)  # (B, K) or (B, 1)
     else:
         err = F.smooth_l1_loss(goals, final[:, None].expand_as(goals), reduction="none", beta=beta).sum(-1)
-    if err.shape[1] == 1:
+    if winner_only:
         per = err[:, 0]
     else:
         win = F.one_hot(index, k).to(err.dtype)
