@@ -38,6 +38,7 @@ from bevtraj.viz.learning_curves import plot_curves, read_curve, write_curves_cs
 PAPER_STRUCTURE: tuple[str, ...] = (
     "model.normalize=false",
     "model.decoder.anchor=none",
+    "model.decoder.goal_offset=metres",  # speed-relative offsets need goal anchoring
     "model.decoder.cumulative=false",
     "model.decoder.steps_per_token=1",
     "model.encoder.pre_encoder_layers=2",
@@ -48,7 +49,7 @@ ROWS: dict[str, tuple[str, ...]] = {
     "paper structure and losses": (*PAPER_STRUCTURE, "loss=paper", "model.top_mode=probability"),
     "tiny (measured recipe)": (),
     "- normalize": ("model.normalize=false",),
-    "- goal anchoring": ("model.decoder.anchor=none",),
+    "- goal anchoring": ("model.decoder.anchor=none", "model.decoder.goal_offset=metres"),
     "- cumulative ITP": ("model.decoder.cumulative=false",),
     "- 2 Hz decoder tokens": ("model.decoder.steps_per_token=1",),
     "+ probabilities toward the best mode": ("model.loss.mode_target=best",),
@@ -59,7 +60,7 @@ ROWS: dict[str, tuple[str, ...]] = {
     "+ no BEV reduction": ("model.bev_reduction=none",),
     "+ learned goal center": ("model.decoder.goal_center=learned",),
     "- top mode of least expected error (argmax probability)": ("model.top_mode=probability",),
-    "+ goal offsets relative to the speed": ("model.decoder.goal_offset=speed",),
+    "- goal offsets relative to the speed (metres)": ("model.decoder.goal_offset=metres",),
     "+ SGCP attends to the agents too": ("model.decoder.sgcp_context=true",),
     "+ relaxed winner-takes-all goals (0.05)": ("model.loss.goal_relax=0.05",),
 }

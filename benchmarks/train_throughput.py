@@ -43,6 +43,7 @@ from bevtraj.train.pretrain import PretrainConfig, build_segmentation_model, sav
 BEFORE: tuple[str, ...] = (
     "model.normalize=false",
     "model.decoder.anchor=none",
+    "model.decoder.goal_offset=metres",
     "model.decoder.cumulative=false",
     "model.decoder.steps_per_token=1",
     "model.encoder.pre_encoder_layers=2",

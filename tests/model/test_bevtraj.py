@@ -69,7 +69,10 @@ def make_batch(b: int = 2, n: int = 5, seed: int = 0, channels: int = len(BEVCla
 
 
 def tiny(**kw: object) -> ModelConfig:
-    return replace(model_preset("tiny"), **kw)  # type: ignore[arg-type]
+    cfg = replace(model_preset("tiny"), **kw)  # type: ignore[arg-type]
+    if not cfg.sgcp:  # speed-relative goal offsets are SGCP's (refused without it)
+        cfg = replace(cfg, decoder=replace(cfg.decoder, goal_offset="metres"))
+    return cfg
 
 
 def _outputs(pred: Prediction) -> list[torch.Tensor]:

@@ -269,7 +269,7 @@ def test_anchored_goals_are_offsets_from_constant_velocity_end() -> None:
 
 
 def test_unanchored_goals_with_zeroed_head_are_zero() -> None:
-    model = BEVTraj(tiny(anchor="none")).eval()
+    model = BEVTraj(tiny(anchor="none", goal_offset="metres")).eval()
     _zero_last(model.decoder.sgcp.goal_head)
     _zero_last(model.decoder.itp.head.reg)
     with torch.no_grad():

@@ -24,7 +24,9 @@ def _cfg(**kw: object) -> ModelConfig:
     # The paper's decoder structure (a token per step, absolute ITP means) at the tiny sizes; the
     # recipe switches have their own tests (test_decoder_tokens.py, test_anchor.py).
     tiny = model_preset("tiny")
-    paper_decoder = replace(tiny.decoder, anchor="none", cumulative=False, steps_per_token=1)
+    paper_decoder = replace(
+        tiny.decoder, anchor="none", goal_offset="metres", cumulative=False, steps_per_token=1
+    )
     return resolve(replace(tiny, normalize=False, decoder=paper_decoder, **kw))  # type: ignore[arg-type]
 
 

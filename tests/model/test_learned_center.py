@@ -91,6 +91,6 @@ def test_center_loss_is_its_smooth_l1_error_and_only_it_trains_the_center() -> N
 def test_center_without_goal_anchoring_is_refused() -> None:
     cfg = _learned()
     with pytest.raises(ValueError, match=r"decoder\.goal_center"):
-        resolve(replace(cfg, decoder=replace(cfg.decoder, anchor="none")))
+        resolve(replace(cfg, decoder=replace(cfg.decoder, anchor="none", goal_offset="metres")))
     with pytest.raises(ValueError, match=r"decoder\.goal_center"):
         resolve(replace(cfg, decoder=replace(cfg.decoder, goal_center="median")))

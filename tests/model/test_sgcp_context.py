@@ -64,5 +64,6 @@ def test_sgcp_context_needs_sgcp_with_bev() -> None:
     cfg = _cfg(True)
     with pytest.raises(ValueError, match=r"decoder\.sgcp_context"):
         resolve(replace(cfg, use_bev=False))
+    without_sgcp = replace(cfg, sgcp=False, decoder=replace(cfg.decoder, goal_offset="metres"))
     with pytest.raises(ValueError, match=r"decoder\.sgcp_context"):
-        resolve(replace(cfg, sgcp=False))
+        resolve(without_sgcp)

@@ -2,10 +2,10 @@
 # steps (never a wall-clock budget: the same seed gives the same table on the same kind of CPU).
 # The demo trains this twice, BEVTraj (LiDAR + cameras; the sensor encoder pre-trained on map
 # segmentation and kept fixed) and the trajectory-only variant (model.use_bev=false), with the same
-# recipe, plus the plain MLP of mlp.yaml and the HD-map baseline of hdmap.yaml; about 13 minutes on
-# two idle CPU cores in all, sized to stay inside 15 (the runs without sensors train in a second
-# process beside the sensor lane, one thread each). 1,000 steps: docs/training.md, "The demo sized
-# to its 15 minutes".
+# recipe, plus the plain MLP of mlp.yaml and the HD-map baseline of hdmap.yaml; about 15 minutes on
+# two idle CPU cores in all (the runs without sensors train in a second process beside the sensor
+# lane, one thread each). 2,000 steps: with the speed-relative goal offsets of `tiny` they buy what
+# 1,000 did not (docs/training.md, "The demo at 2,000 steps").
 extends: tiny
 data:
   root: demo_out/world
@@ -22,10 +22,10 @@ optim:
   lr: 1.0e-3
   final_lr: 5.0e-5
   warmup_steps: 30
-  schedule_steps: 1000
+  schedule_steps: 2000
 train:
   max_epochs: -1
-  max_steps: 1000
+  max_steps: 2000
   val_every_n_steps: 250
   num_sanity_val_steps: 0
   log_every_n_steps: 10

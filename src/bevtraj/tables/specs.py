@@ -58,7 +58,9 @@ VARIANTS: dict[str, Variant] = {
         Variant("trajectory_only", "trajectory-only", ("model.use_bev=false",)),
         Variant("bevtraj", "BEVTraj"),
         Variant("no_pre_encoder", "BEVTraj, no Pre-Encoder", ("model.pre_encoder=false",)),
-        Variant("no_sgcp", "BEVTraj, no SGCP", ("model.sgcp=false",)),
+        Variant(  # no SGCP goals, so no speed-relative goal offsets either
+            "no_sgcp", "BEVTraj, no SGCP", ("model.sgcp=false", "model.decoder.goal_offset=metres")
+        ),
         Variant("modes_64", "BEVTraj, 64 modes", ("model.num_modes=64",)),
         Variant("ref_ego", "BEVTraj, ego-centric SGCP references", ("model.sgcp_reference=ego",)),
         Variant("ref_target", "BEVTraj, target-centric SGCP references", ("model.sgcp_reference=target",)),

@@ -34,6 +34,7 @@ model:
     anchor: goal              # ITP means are offsets from a path that ends at goal k
     cumulative: true          # per-step displacements, summed
     steps_per_token: 5        # one query token per 5 future steps (the real 2 Hz points)
+    goal_offset: speed        # goal offsets partly relative to |v| H: no mode behind a standing target
   loss:                       # measured at the demo budget (docs/training.md)
     mode_target: posterior    # the paper's; `best` measured worse on sim-7 with the expected_fde top mode
     goal_loss: smooth_l1
