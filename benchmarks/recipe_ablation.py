@@ -12,7 +12,7 @@ that row's checkpoint with its own setting.
     .venv/bin/python benchmarks/recipe_ablation.py [--out DIR] [--rows 0,1] [--threads 2] [key=value ...]
 
 Two lanes on a 2-core machine (the README's run, at the demo's 450 steps of then: about 26
-minutes for rows 0-13; the demo's 1,000 steps now take about twice that): ``--rows
+minutes for rows 0-13; the demo's 2,000 steps now take about four times that): ``--rows
 0,1,13,2,3,4,6,14 --threads 1 --out A`` beside ``--rows 5,7,8,9,10,11,12,15,16 --threads 1 --out B``
 (row 13 scores row 1's checkpoint, so it follows row 1 in its lane). Rows 14-16 were added after
 that run; their measurements with the sensor BEV are in docs/training.md.

@@ -1,4 +1,4 @@
-"""``bevtraj demo``: the whole product on the embedded world, in under 15 minutes on two CPU cores.
+"""``bevtraj demo``: the whole product on the embedded world, in about 15 minutes on two CPU cores.
 
 1. generates the world's train and val splits (cached under ``--out``; reused when present),
 2. pre-trains the sensor encoder on BEV map segmentation (the paper's first stage),
