@@ -1,4 +1,4 @@
-"""Accuracy benchmark: the demo's comparison on a larger world, by steps (35-45 min, 2 CPU cores).
+"""Accuracy benchmark: the demo's comparison on a larger world, by steps (30-45 min, 2 CPU cores).
 
 Generates a larger embedded world (300 train / 60 val scenes), pre-trains the sensor encoder for one
 epoch of its frames, trains the plain MLP (6,000 steps of 32), the HD-map baseline (map within
