@@ -332,7 +332,8 @@ def test_short_optimisation_overfits(loss: str) -> None:
     batch = make_batch(b=4, n=4, seed=3)  # fixed random BEV in batch.bev_features
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)
     gt = batch.agents_future[:, 0, :, :2]
-    first = last = ade0 = ade1 = math.nan
+    first = last = ade0 = math.nan
+    tail: list[float] = []  # min-ADE of the last 20 steps: one step's reading swings by 2x here
     for step in range(150):
         opt.zero_grad()
         pred = model(batch)
@@ -343,9 +344,11 @@ def test_short_optimisation_overfits(loss: str) -> None:
         ade = (pred.trajs[..., :2] - gt[:, None]).norm(dim=-1).mean(-1).min(-1).values.mean().item()
         if step == 0:
             first, ade0 = loss["total"].item(), ade
-        last, ade1 = loss["total"].item(), ade
+        last = loss["total"].item()
+        tail = (tail + [ade])[-20:]
     # The squared goal loss of the paper falls by its square; the tiny preset's smooth-L1 goals linearly.
     assert (first - last) / abs(first) >= (0.9 if loss == "paper" else 0.75), (first, last)
+    ade1 = sum(tail) / len(tail)
     assert ade1 < 0.25 * ade0, (ade0, ade1)
 
 

@@ -18,6 +18,7 @@ import torch
 from torch import nn
 
 from bevtraj.data.schema import Batch
+from bevtraj.model.bev_reduction import BEVReduction
 from bevtraj.model.config import ModelConfig, resolve
 from bevtraj.model.decoder.decoder import IterativeDeformableDecoder
 from bevtraj.model.losses import bevtraj_loss
@@ -25,12 +26,6 @@ from bevtraj.model.scene_encoder.encoder import SceneContextEncoder
 from bevtraj.model.validate import validate_batch, validate_bev
 from bevtraj.nn.top_mode import with_top_mode
 from bevtraj.prediction import Prediction, PredictionAux, SamplingLocations, predict_in_eval
-
-
-def _reduction(in_channels: int, d_model: int, groups: int) -> nn.Sequential:
-    return nn.Sequential(
-        nn.Conv2d(in_channels, d_model, kernel_size=1), nn.GroupNorm(groups, d_model), nn.ReLU()
-    )
 
 
 class BEVTraj(nn.Module):
@@ -54,8 +49,8 @@ class BEVTraj(nn.Module):
         self.sensor_encoder = sensor_encoder
         self.reduce = cfg.use_bev and cfg.bev_reduction == "conv"
         if self.reduce:
-            self.encoder_reduce = _reduction(cfg.bev_channels, cfg.d_model, cfg.bev_norm_groups)
-            self.decoder_reduce = _reduction(cfg.bev_channels, cfg.d_model, cfg.bev_norm_groups)
+            self.encoder_reduce = BEVReduction(cfg.bev_channels, cfg.d_model, cfg.bev_norm_groups)
+            self.decoder_reduce = BEVReduction(cfg.bev_channels, cfg.d_model, cfg.bev_norm_groups)
         self.encoder = SceneContextEncoder(cfg.encoder)
         self._checked: weakref.ref[Batch] | None = None
         self.decoder = IterativeDeformableDecoder(cfg)
@@ -119,12 +114,9 @@ class BEVTraj(nn.Module):
             shared = batch.frame_index()
             first, frames = shared if shared is not None else (None, None)
             raw = self._bev(batch, bev, first).to(dtype)
-            # Channels-last once here: every deformable attention gathers per-cell channel vectors.
+            # Channels-last: every deformable attention gathers per-cell channel vectors.
             if self.reduce:
-                enc_bev, dec_bev = (
-                    bev.contiguous(memory_format=torch.channels_last)
-                    for bev in (self.encoder_reduce(raw), self.decoder_reduce(raw))
-                )
+                enc_bev, dec_bev = self.encoder_reduce(raw), self.decoder_reduce(raw)
             else:
                 enc_bev = dec_bev = raw.contiguous(memory_format=torch.channels_last)
         ctx = self.encoder.encode(batch, enc_bev, frames)  # the batch was checked above

@@ -24,6 +24,7 @@ from bevtraj.model.scene_encoder.dense_future import DenseFuture
 from bevtraj.model.scene_encoder.pointnet import PointNetEncoder
 from bevtraj.model.scene_encoder.pre_encoder import PreEncoder
 from bevtraj.model.scene_encoder.target_patch import TargetPatch
+from bevtraj.model.validate import all_finite
 from bevtraj.nn.local_attention import LocalSelfAttention
 from bevtraj.nn.mlp import MLP
 from bevtraj.nn.positional import sine_embedding
@@ -137,7 +138,7 @@ class SceneContextEncoder(nn.Module):
             if getattr(batch, name).dtype != torch.bool:
                 raise ValueError(f"batch.{name} must be bool, got {getattr(batch, name).dtype}")
         for name in ("agents_past", "target_to_ego"):
-            if not torch.isfinite(getattr(batch, name)).all():
+            if not all_finite(getattr(batch, name)):
                 raise ValueError(f"batch.{name} contains NaN or inf")
         if cfg.use_bda:
             if bev is None:
@@ -146,7 +147,7 @@ class SceneContextEncoder(nn.Module):
             maps = b if num_maps is None else num_maps
             if bev.dim() != 4 or bev.shape[0] != maps or bev.shape[1] != channels:
                 raise ValueError(f"bev must be ({maps}, C={channels}, H, W), got {tuple(bev.shape)}")
-            if not torch.isfinite(bev).all():
+            if not all_finite(bev):
                 raise ValueError("bev contains NaN or inf")
 
     def forward(

@@ -29,6 +29,7 @@ from bevtraj.model.sensor_encoder.config import SensorEncoderConfig
 from bevtraj.model.sensor_encoder.fuser import ConvFuser
 from bevtraj.model.sensor_encoder.lidar import LidarBEV
 from bevtraj.model.sensor_encoder.neck import SecondFPN
+from bevtraj.model.validate import all_finite
 
 
 class SensorEncoder(nn.Module):
@@ -117,7 +118,7 @@ class SensorEncoder(nn.Module):
             raise ValueError(f"batch.camera_valid must be {tuple(bv)}, got {tuple(valid.shape)}")
         valid = valid.bool()
         for name, tensor in (("intrinsics", intr), ("cam_to_ego", c2e)):
-            if not bool(torch.isfinite(tensor[valid]).all()):
+            if not all_finite(tensor[valid]):
                 raise ValueError(f"batch.{name} has NaN or inf for a valid camera")
         net_images, img_aug = self.augment(images)
         return self.camera(net_images, intr, c2e, img_aug, valid)
@@ -143,7 +144,7 @@ class SensorEncoder(nn.Module):
                 f"batch.bev_features must be (B, {want[0]}, {want[1]}, {want[2]}) "
                 f"(C_bev = out_channels, H = W = bev_size), got {tuple(feats.shape)}"
             )
-        if not bool(torch.isfinite(feats).all()):
+        if not all_finite(feats):
             raise ValueError("batch.bev_features has NaN or inf")
         return feats.float()
 
