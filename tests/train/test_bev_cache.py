@@ -114,17 +114,31 @@ def test_least_recently_used_frame_is_evicted() -> None:
     assert enc.calls == 5 and len(cache) == 2
 
 
-def test_a_mixed_batch_refreshes_its_cached_frames_and_stores_copies() -> None:
+def test_a_mixed_batch_encodes_only_its_new_frames_and_stores_copies() -> None:
     cache, enc = FrozenBEVCache(2), CountingEncoder()
     cache.bev(enc, frame_batch([("a", 0)]))
     cache.bev(enc, frame_batch([("b", 0)]))
     out = cache.bev(enc, frame_batch([("a", 0), ("c", 0)]))  # a hit and a miss in one batch
     assert (cache.hits, cache.misses) == (1, 3)
+    assert enc.encoded == 3  # a, b, then c alone
+    assert torch.equal(out, torch.stack([frame_map("a", 0), frame_map("c", 0)]))
     calls = enc.calls
     cache.bev(enc, frame_batch([("a", 0)]))  # a was used last: b, not a, was evicted
     assert enc.calls == calls
     out.add_(1e6)  # the caller's tensor is not the cache's storage
     assert torch.equal(cache.bev(enc, frame_batch([("c", 0)])), frame_map("c", 0)[None])
+
+
+def test_windows_of_one_frame_encode_it_once() -> None:
+    cache, enc = FrozenBEVCache(8), CountingEncoder()
+    windows = [("a", 0), ("b", 5), ("a", 0), ("a", 0), ("b", 5), ("c", 1)]  # 3 frames, 6 targets
+    got = cache.bev(enc, frame_batch(windows))
+    assert (enc.calls, enc.encoded) == (1, 3) and (cache.misses, cache.hits, len(cache)) == (6, 0, 3)
+    assert torch.equal(got, torch.stack([frame_map(*w) for w in windows]))
+    mixed = [("c", 1), ("d", 2), ("d", 2), ("a", 0)]
+    got = cache.bev(enc, frame_batch(mixed))
+    assert (enc.calls, enc.encoded) == (2, 4) and (cache.misses, cache.hits) == (8, 2)
+    assert torch.equal(got, torch.stack([frame_map(*w) for w in mixed]))
 
 
 def test_capacity_one_keeps_the_last_frame() -> None:

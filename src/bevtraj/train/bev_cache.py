@@ -40,18 +40,26 @@ class FrozenBEVCache:
 
     @torch.no_grad()
     def bev(self, encoder: nn.Module, batch: Batch) -> torch.Tensor:
-        """(B, C, H, W) BEV of the batch's frames: cached ones looked up, the rest computed once."""
+        """(B, C, H, W) BEV of the batch's windows: cached frames looked up, each missing frame encoded once.
+
+        Windows of one frame share its map, so the encoder sees every missing frame once (a batch
+        grouped by frame holds a few frames for many targets); hits and misses count windows.
+        """
         keys = [(s, int(t)) for s, t in zip(batch.scenes, batch.time_indices, strict=True)]
         if len(keys) != batch.batch_size:
             raise ValueError("FrozenBEVCache: the batch has no scene / time metadata for every sample")
-        cached = [self._maps.get(k) for k in keys]  # a hit is now the most recently used
-        missing = sum(c is None for c in cached)
-        self.hits += len(keys) - missing
-        self.misses += missing
+        maps: dict[FrameKey, torch.Tensor] = {}
+        for key in dict.fromkeys(keys):  # distinct frames in batch order; a hit is now the most recent
+            cached = self._maps.get(key)
+            if cached is not None:
+                maps[key] = cached
+        missing = [key for key in dict.fromkeys(keys) if key not in maps]
+        self.misses += sum(key not in maps for key in keys)
+        self.hits += sum(key in maps for key in keys)
         if missing:
-            fresh = encoder(batch)
-            for i, key in enumerate(keys):
-                if cached[i] is None:
-                    self._maps.put(key, fresh[i].detach().clone())  # a copy: not a view of the whole batch
-            return fresh
-        return torch.stack([c for c in cached if c is not None])
+            rows = torch.tensor([keys.index(key) for key in missing], dtype=torch.long)
+            fresh = encoder(batch.select(rows))
+            for key, frame in zip(missing, fresh, strict=True):
+                maps[key] = frame
+                self._maps.put(key, frame.detach().clone())  # a copy: not a view of the whole batch
+        return torch.stack([maps[key] for key in keys])
