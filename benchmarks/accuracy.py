@@ -1,9 +1,9 @@
-"""Accuracy benchmark: the demo's comparison on a larger world, by steps (30-45 min, 2 CPU cores).
+"""Accuracy benchmark: the demo's comparison on a larger world, by steps (under 60 min, 2 CPU cores).
 
 Generates a larger embedded world (300 train / 60 val scenes), pre-trains the sensor encoder for one
 epoch of its frames, trains the plain MLP (6,000 steps of 32), the HD-map baseline (map within
 +-50 m of the ego, 3,000 steps of 32), the trajectory-only BEVTraj and
-BEVTraj (LiDAR + cameras, the pre-trained encoder kept fixed) for 1,500 steps of 16 each, with the
+BEVTraj (LiDAR + cameras, the pre-trained encoder kept fixed) for 3,000 steps of 16 each, with the
 demo's recipe, and BEVTraj on the ground-truth label raster as its BEV (the upper bound of what a
 perfect segmentation would give), then scores them beside constant velocity and CTRV on the held-out
 val split. Every budget is a number of optimizer steps, so a seed gives the same table on the same
@@ -29,12 +29,12 @@ WORLD: tuple[str, ...] = (
     "data.cache_size=400",
     "data.max_val_samples=400",
 )
-STEPS = 1500
+STEPS = 3000
 BEVTRAJ: tuple[str, ...] = (
     f"train.max_steps={STEPS}",
     f"optim.schedule_steps={STEPS}",
     "optim.warmup_steps=50",
-    "train.val_every_n_steps=250",
+    "train.val_every_n_steps=500",
 )
 MLP_STEPS = 6000
 MLP: tuple[str, ...] = (
@@ -73,6 +73,8 @@ def main() -> int:
         mlp_overrides=MLP,
         hdmap_overrides=HDMAP,
         wall_budget_s=WALL_BUDGET_S,
+        # The label-raster run trains beside the sensor lane, so that lane also takes the HD map.
+        sensor_lane=("HD map (50 m)",),
     )
     scores = payload["scores"]
     bev = scores["BEVTraj"]

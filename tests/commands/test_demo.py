@@ -40,6 +40,7 @@ def test_demo_trains_every_model_for_its_steps_and_writes_the_report(tmp_path: P
         bevtraj_overrides=steps,
         mlp_overrides=("train.max_steps=3", "optim.schedule_steps=3", "optim.warmup_steps=1"),
         hdmap_overrides=("train.max_steps=3", "optim.schedule_steps=3", "optim.warmup_steps=1"),
+        sensor_lane=("HD map (50 m)",),  # trained and scored after BEVTraj, in the sensor lane
     )
     scores = payload["scores"]
     assert list(scores) == ["constant velocity", "CTRV", "MLP", "HD map (50 m)", "trajectory-only", "BEVTraj"]
@@ -71,6 +72,13 @@ def test_demo_trains_every_model_for_its_steps_and_writes_the_report(tmp_path: P
     job = ScoreJob(d.source, str(d.root), dict(d.options), d.val_split, d.max_agents)
     again = PictureJob(job, tmp_path / "again", 2, cfg.model.bev_range_m).draw(runs, source)
     assert {Path(p).name for p in again} == names
+
+
+def test_sensor_lane_must_name_a_run_without_sensors(tmp_path: Path) -> None:
+    for label in ("BEVTraj", "HD map (30 m)"):
+        with pytest.raises(ValueError, match="sensor_lane"):
+            run_comparison(tmp_path, overrides=TOY, plots=0, progress=False, sensor_lane=(label,))
+    assert not (tmp_path / "world").exists()  # refused before any work
 
 
 def test_a_demo_past_its_wall_clock_budget_warns_and_one_within_it_does_not() -> None:

@@ -345,7 +345,7 @@ def test_short_optimisation_overfits(loss: str) -> None:
         if step == 0:
             first, ade0 = loss["total"].item(), ade
         last = loss["total"].item()
-        tail = (tail + [ade])[-20:]
+        tail = [*tail, ade][-20:]
     # The squared goal loss of the paper falls by its square; the tiny preset's smooth-L1 goals linearly.
     assert (first - last) / abs(first) >= (0.9 if loss == "paper" else 0.75), (first, last)
     ade1 = sum(tail) / len(tail)

@@ -118,6 +118,7 @@ def run_comparison(
     mlp_overrides: Sequence[str] = (),
     hdmap_overrides: Sequence[str] = (),
     wall_budget_s: float = WALL_BUDGET_S,
+    sensor_lane: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Generate the world, pre-train the sensor encoder, train every model, score, plot, report.
 
@@ -136,6 +137,9 @@ def run_comparison(
         mlp_overrides: Overrides of the MLP config only.
         hdmap_overrides: Overrides of the HD-map config only.
         wall_budget_s: The time the run is sized for; a longer run ends its report with a warning.
+        sensor_lane: Labels of runs without sensors (e.g. ``"HD map (50 m)"``) to train in the
+            sensor lane after BEVTraj instead of in the second lane: a way to balance the two
+            lanes when the second one is the longer (the numbers do not change).
 
     Returns:
         The results.json payload (scores per model with the paper's columns, steps, timings).
@@ -183,8 +187,11 @@ def run_comparison(
     }
     if upper_bound:
         configs["BEVTraj (label raster)"] = load_config(
-            config, [*base, *bevtraj_overrides, "train.name=bevtraj_labels", "sensor.mode=labels"]
+            config, [*base, *bevtraj_overrides, "train.name=bevtraj_labels", "sensor.mode=labels", *quiet]
         )
+    unknown = sorted(set(sensor_lane) - {k for k, v in configs.items() if not v.uses_sensors})
+    if unknown:
+        raise ValueError(f"run_comparison: sensor_lane names no run without sensors: {unknown}")
     cfg_bev = configs["BEVTraj"]
     clock = _Clock()
 
@@ -199,8 +206,9 @@ def run_comparison(
             ensure(split)
     clock.lap("world generation")
 
-    without_sensors = [(k, v) for k, v in configs.items() if not v.uses_sensors]
+    without_sensors = [(k, v) for k, v in configs.items() if not v.uses_sensors and k not in sensor_lane]
     with_sensors = [(k, v) for k, v in configs.items() if v.uses_sensors]
+    with_sensors += [(k, v) for k, v in configs.items() if k in sensor_lane]  # after BEVTraj
     job = ScoreJob(data.source, str(data.root), dict(data.options), data.val_split, data.max_agents)
     runs: dict[str, RunSummary] = {}
     scores: dict[str, dict[str, float]] = {}
