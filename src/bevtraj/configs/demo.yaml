@@ -3,8 +3,8 @@
 # The demo trains this twice, BEVTraj (LiDAR + cameras; the sensor encoder pre-trained on map
 # segmentation and kept fixed) and the trajectory-only variant (model.use_bev=false), with the same
 # recipe, plus the plain MLP of mlp.yaml and the HD-map baseline of hdmap.yaml (the runs without
-# sensors train in a second process beside the sensor lane, one thread each): 14.5 and 16.7 minutes
-# in two runs on two idle CPU cores, at or over the 15 it is sized for. 2,000 steps: with the
+# sensors train in a second process beside the sensor lane, one thread each): 14.5, 16.7 and 16.6 minutes
+# in three runs on two idle CPU cores, at or over the 15 it is sized for. 2,000 steps: with the
 # speed-relative goal offsets of `tiny` they buy what 1,000 did not (docs/training.md, "The demo at
 # 2,000 steps").
 extends: tiny
