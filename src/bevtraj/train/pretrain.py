@@ -298,13 +298,15 @@ def frame_loader(
     source_options: dict[str, Any] | None = None,
     mode: str = "fused",
     progress: bool = True,
+    cache_size: int = 8,
 ) -> DataLoader[Any]:
     """A DataLoader of one sample per sensor frame of ``split`` (``WindowDataset`` + ``collate_samples``).
 
     ``source_options`` go to the source's constructor (e.g. ``{"config": "tiny"}`` for ``sim``).
     Frames without a BEV label raster or without the sensors an encoder of ``mode`` reads are
     selected out with a warning (the split is refused when none is left). ``progress`` shows a bar
-    while the split is indexed.
+    while the split is indexed. ``cache_size`` scenes stay decoded in memory: a shuffled epoch
+    visits every scene many times, so a cache that holds the split decodes each scene once.
     """
     from bevtraj.data.collate import collate_samples
     from bevtraj.data.dataset import WindowDataset
@@ -314,7 +316,10 @@ def frame_loader(
     src = make_source(source, root, **(source_options or {}))
     src.check_split(split)
     require = encoder_inputs(mode) | {BEV_LABELS}
-    frames = unique_frames(WindowDataset(src, split, sensors=True, progress=progress, require=require))
+    windows = WindowDataset(
+        src, split, sensors=True, progress=progress, require=require, cache_size=cache_size
+    )
+    frames = unique_frames(windows)
     if len(frames) == 0:  # type: ignore[arg-type]
         raise DataError(f"source {source!r} split {split!r} has no windows")
     if max_frames is not None and len(frames) > max_frames:  # type: ignore[arg-type]

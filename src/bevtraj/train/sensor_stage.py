@@ -64,6 +64,7 @@ def pretrain_sensor_encoder(cfg: Any, path: Path, plan: PretrainPlan, progress: 
             source_options=dict(data.options),
             mode=cfg.sensor.mode,
             progress=progress,
+            cache_size=data.cache_size,  # the demo keeps its whole world decoded
         )
         for split in (data.train_split, data.val_split)
     ]
