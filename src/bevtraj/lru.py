@@ -47,3 +47,7 @@ class LRUCache(Generic[K, V]):
 
     def __len__(self) -> int:
         return len(self._data)
+
+    def __contains__(self, key: object) -> bool:
+        """Whether ``key`` is kept (does not change the order)."""
+        return key in self._data

@@ -29,6 +29,11 @@ class FrozenBEVCache:
         self._maps: LRUCache[FrameKey, torch.Tensor] = LRUCache(capacity, name="FrozenBEVCache: capacity")
         self.hits = 0
         self.misses = 0
+        self.sealed = False  # every frame was encoded beforehand: a miss is an error, not an encoding
+
+    def __contains__(self, key: FrameKey) -> bool:
+        """Whether the frame's map is kept (does not change the order)."""
+        return key in self._maps
 
     @property
     def capacity(self) -> int:
@@ -56,6 +61,11 @@ class FrozenBEVCache:
         missing = [key for key in dict.fromkeys(keys) if key not in maps]
         self.misses += sum(key not in maps for key in keys)
         self.hits += sum(key in maps for key in keys)
+        if missing and self.sealed:
+            raise ValueError(
+                f"FrozenBEVCache: frame {missing[0]} was not encoded before training, and the batches "
+                "carry no sensor inputs to encode it now"
+            )
         if missing:
             rows = torch.tensor([keys.index(key) for key in missing], dtype=torch.long)
             fresh = encoder(batch.select(rows))

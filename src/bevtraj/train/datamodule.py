@@ -21,7 +21,7 @@ from bevtraj.data.collate import collate_samples
 from bevtraj.data.dataset import WindowDataset
 from bevtraj.data.inputs import encoder_inputs
 from bevtraj.data.schema import Sample
-from bevtraj.data.sources.base import make_source
+from bevtraj.data.sources.base import Source, make_source
 
 if TYPE_CHECKING:
     from bevtraj.train.config import ExperimentConfig
@@ -304,33 +304,55 @@ def model_inputs(cfg: ExperimentConfig) -> frozenset[str]:
     return encoder_inputs(cfg.sensor.mode)
 
 
-def build_datamodule(cfg: ExperimentConfig) -> BEVTrajDataModule:
+def window_dataset(
+    cfg: ExperimentConfig,
+    source: Source,
+    split: str,
+    sensors: bool | None = None,
+    memoize: bool | None = None,
+) -> WindowDataset:
+    """The :class:`WindowDataset` of ``split`` as ``cfg.data`` configures it.
+
+    Args:
+        cfg: The experiment configuration.
+        source: The open source of ``cfg.data``.
+        split: Split name.
+        sensors: Attach sensor inputs; None: when the model uses the BEV (the trajectory-only
+            variant skips them). The windows are the same either way: those without the inputs
+            the model reads are selected out (:func:`model_inputs`).
+        memoize: Keep built samples; None: as ``data.memoize_samples`` says.
+    """
+    data = cfg.data
+    return WindowDataset(
+        source,
+        split,
+        max_agents=data.max_agents,
+        sensors=cfg.uses_sensors if sensors is None else sensors,
+        cache_size=data.cache_size,
+        progress=cfg.train.progress_bar,
+        require=model_inputs(cfg),
+        memoize=data.memoize_samples if memoize is None else memoize,
+        vector_map=cfg.vector_map,
+    )
+
+
+def build_datamodule(cfg: ExperimentConfig, sensors: bool | None = None) -> BEVTrajDataModule:
     """The data module of ``cfg.data``: a :class:`WindowDataset` per split of the configured source.
 
-    Sensor inputs are loaded only when the model uses the BEV (the trajectory-only variant skips them);
-    windows without the inputs the model reads are selected out (:func:`model_inputs`); vector-map
-    crops are cut only for a model that reads them (``cfg.vector_map``: the ``hdmap`` architecture).
+    Sensor inputs are loaded only when the model uses the BEV (``sensors=False`` drops them even
+    then: a frozen encoder's BEV encoded before training, :mod:`bevtraj.train.bev_prefill`);
+    windows without the inputs the model reads are selected out (:func:`model_inputs`);
+    vector-map crops are cut only for a model that reads them (``cfg.vector_map``: the ``hdmap``
+    architecture).
     """
     data = cfg.data
     source = make_source(data.source, root=data.root, **dict(data.options))
     splits = {"train": data.train_split, "val": data.val_split}
     for split in splits.values():
         source.check_split(split)
-    sensors = cfg.uses_sensors
-    require = model_inputs(cfg)
 
     def factory(which: str) -> Dataset[Sample]:
-        return WindowDataset(
-            source,
-            splits[which],
-            max_agents=data.max_agents,
-            sensors=sensors,
-            cache_size=data.cache_size,
-            progress=cfg.train.progress_bar,
-            require=require,
-            memoize=data.memoize_samples,
-            vector_map=cfg.vector_map,
-        )
+        return window_dataset(cfg, source, splits[which], sensors)
 
     return BEVTrajDataModule(
         factory,

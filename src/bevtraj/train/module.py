@@ -91,6 +91,11 @@ class BEVTrajModule(pl.LightningModule):
             self.bev_cache = FrozenBEVCache(sensor_cache_frames)
 
     @property
+    def frozen_encoder(self) -> nn.Module | None:
+        """The frozen sensor encoder (None when not frozen)."""
+        return self._frozen
+
+    @property
     def frozen_modules(self) -> int:
         """How many modules the frozen sensor encoder holds, itself included (0 when not frozen)."""
         return 0 if self._frozen is None else sum(1 for _ in self._frozen.modules())

@@ -31,6 +31,7 @@ from lightning.pytorch.strategies import DDPStrategy
 
 from bevtraj.checks import check_output_dir
 from bevtraj.errors import InputError
+from bevtraj.train.bev_prefill import FrozenBEVPrefill, frames_needed
 from bevtraj.train.checkpoint import (
     AtomicCheckpointIO,
     CheckpointError,
@@ -339,8 +340,14 @@ def fit(
         model = build_model(cfg)
     if cfg.train.sensor_init and resume is None:
         init_sensor_encoder(model, cfg)
+    prefill = False
     if datamodule is None:
-        datamodule = build_datamodule(cfg)
+        # A frozen encoder's BEV encoded before training, when the cache holds every frame: the
+        # batches then carry no sensor inputs (bevtraj.train.bev_prefill).
+        prefill = cfg.train.freeze_sensor and cfg.uses_sensors
+        datamodule = build_datamodule(cfg, sensors=False if prefill else None)
+        if prefill and frames_needed(datamodule) > cfg.train.sensor_cache_frames:
+            prefill, datamodule = False, build_datamodule(cfg)  # too many frames: sensors in every batch
     module = BEVTrajModule(
         model,
         cfg.optim,
@@ -351,7 +358,8 @@ def fit(
     )
     if module.frozen_modules:  # in eval mode on purpose: not worth Lightning's warning
         expect_eval_modules(module.frozen_modules)
-    trainer, best = build_trainer(cfg, callbacks, loggers)
+    extra = [FrozenBEVPrefill(cfg, cfg.data.batch_size)] if prefill else []
+    trainer, best = build_trainer(cfg, [*callbacks, *extra], loggers)
     trainer.fit(module, datamodule=datamodule, ckpt_path=str(resume) if resume else None)
     last = cfg.checkpoint_dir() / f"{LAST}.ckpt"
     score = best.best_model_score
