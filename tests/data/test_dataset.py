@@ -116,6 +116,21 @@ def test_memoized_samples_are_built_once_and_equal_fresh_ones() -> None:
     assert copy._samples == {}
 
 
+def test_a_sensor_view_shares_the_index_and_the_scenes_but_not_the_memo() -> None:
+    source = MemorySource()
+    plain = WindowDataset(source, "all", max_agents=4, sensors=False, cache_size=8, memoize=True)
+    built = plain[0]
+    loads = len(source.loads)
+    view = plain.with_sensors()
+    assert view.sensors and not plain.sensors
+    assert view.windows == plain.windows and len(view) == len(plain)
+    sample = view[0]
+    assert len(source.loads) == loads  # the decoded scene is shared, not loaded again
+    assert sample is not built and plain[0] is built  # a fresh sample; the memo keeps its own
+    np.testing.assert_array_equal(sample.agents_past, built.agents_past)
+    assert view[0] is not sample  # the view never memoizes
+
+
 def test_select_windows_rules() -> None:
     scene = straight_scene("s", n_agents=4)
     valid = scene.valid.copy()

@@ -13,9 +13,8 @@ from lightning.pytorch.callbacks import Callback
 from bevtraj.data.collate import collate_samples
 from bevtraj.data.sources.base import make_source
 from bevtraj.train.bev_cache import FrozenBEVCache
-from bevtraj.train.bev_prefill import frame_rows
 from bevtraj.train.config import load_config
-from bevtraj.train.datamodule import window_dataset
+from bevtraj.train.datamodule import first_window_of_each_frame, window_dataset
 from bevtraj.train.module import BEVTrajModule
 from bevtraj.train.pretrain import PretrainConfig, build_segmentation_model, save_checkpoint
 from bevtraj.train.trainer import fit
@@ -72,8 +71,9 @@ def test_frames_are_encoded_before_training_and_batches_carry_no_sensors(tmp_pat
     assert cache.sealed and encoder is not None
     # Every frame the run read is cached, with the map the encoder computes from its sensors.
     source = make_source(cfg.data.source, root=cfg.data.root, **dict(cfg.data.options))
-    twin = window_dataset(cfg, source, cfg.data.train_split, sensors=True)
-    rows = frame_rows(twin)
+    twin = window_dataset(cfg, source, cfg.data.train_split, sensors=True)  # indexed on its own
+    rows = first_window_of_each_frame(twin)
+    assert rows is not None
     assert all(key in cache for key in rows)
     batch = collate_samples([twin[row] for row in list(rows.values())[:3]])
     with torch.no_grad():

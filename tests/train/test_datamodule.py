@@ -79,7 +79,7 @@ def test_frame_groups_of_a_subset() -> None:
     from torch.utils.data import Subset
 
     from bevtraj.data.schema import Window
-    from bevtraj.train.datamodule import frame_groups
+    from bevtraj.train.datamodule import first_window_of_each_frame, frame_groups
 
     class Windows:
         def __init__(self) -> None:
@@ -91,3 +91,6 @@ def test_frame_groups_of_a_subset() -> None:
     assert frame_groups(Windows()) == [0, 0, 1, 2]  # type: ignore[arg-type]
     assert frame_groups(Subset(Windows(), [3, 1])) == [2, 0]  # type: ignore[arg-type]
     assert frame_groups(list(range(3))) is None  # type: ignore[arg-type]
+    assert first_window_of_each_frame(Windows()) == {("a", 1): 0, ("b", 1): 2, ("a", 2): 3}  # type: ignore[arg-type]
+    assert first_window_of_each_frame(Subset(Windows(), [3, 1, 0])) == {("a", 2): 0, ("a", 1): 1}  # type: ignore[arg-type]
+    assert first_window_of_each_frame(list(range(3))) is None  # type: ignore[arg-type]

@@ -20,6 +20,9 @@ from bevtraj.data.windows import make_sample
 from bevtraj.lru import LRUCache
 from bevtraj.progress import progress as progress_bar
 
+FrameKey = tuple[str, int]
+"""A sensor frame: (scene name, time index of "now")."""
+
 
 class WindowDataset(Dataset[Sample]):
     """Every window of a split, as :class:`Sample` objects (collate with ``collate_samples``).
@@ -153,6 +156,18 @@ class WindowDataset(Dataset[Sample]):
         if self._samples is not None:
             self._samples[index] = sample
         return sample
+
+    def with_sensors(self) -> WindowDataset:
+        """The same windows (same order, same index) with their sensor inputs attached.
+
+        Shares this dataset's decoded scenes and builds its samples afresh (never memoized), so a
+        split indexed without sensors can read a frame's sensors once without being indexed again.
+        """
+        view = WindowDataset.__new__(WindowDataset)  # not copy.copy: __getstate__ drops the scenes
+        view.__dict__.update(self.__dict__)
+        view.sensors = True
+        view._samples = None
+        return view
 
     def _load(self, name: str) -> Scene:
         scene = self._cache.get(name)

@@ -12,10 +12,9 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from bevtraj.data.dataset import FrameKey
 from bevtraj.data.schema import Batch
 from bevtraj.lru import LRUCache
-
-FrameKey = tuple[str, int]
 
 
 class FrozenBEVCache:
@@ -54,11 +53,13 @@ class FrozenBEVCache:
         if len(keys) != batch.batch_size:
             raise ValueError("FrozenBEVCache: the batch has no scene / time metadata for every sample")
         maps: dict[FrameKey, torch.Tensor] = {}
+        missing: list[FrameKey] = []
         for key in dict.fromkeys(keys):  # distinct frames in batch order; a hit is now the most recent
             cached = self._maps.get(key)
-            if cached is not None:
+            if cached is None:
+                missing.append(key)
+            else:
                 maps[key] = cached
-        missing = [key for key in dict.fromkeys(keys) if key not in maps]
         self.misses += sum(key not in maps for key in keys)
         self.hits += sum(key in maps for key in keys)
         if missing and self.sealed:

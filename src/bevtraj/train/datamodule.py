@@ -18,7 +18,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset, DistributedSampler, Subset
 
 from bevtraj.data.collate import collate_samples
-from bevtraj.data.dataset import WindowDataset
+from bevtraj.data.dataset import FrameKey, WindowDataset
 from bevtraj.data.inputs import encoder_inputs
 from bevtraj.data.schema import Sample
 from bevtraj.data.sources.base import Source, make_source
@@ -117,8 +117,8 @@ class FrameGroupedSampler(ResumableSampler):
         return self._resumed(order[self.rank * per_rank : (self.rank + 1) * per_rank])
 
 
-def frame_groups(dataset: Dataset[Any]) -> list[int] | None:
-    """The sensor-frame id of every index of a ``WindowDataset`` (or a ``Subset`` of one), else None."""
+def frame_keys(dataset: Dataset[Any]) -> list[FrameKey] | None:
+    """The (scene, time) frame of every index of a ``WindowDataset`` (or a ``Subset`` of one), else None."""
     indices: list[int] | None = None
     base = dataset
     if isinstance(dataset, Subset):
@@ -126,9 +126,31 @@ def frame_groups(dataset: Dataset[Any]) -> list[int] | None:
     windows = getattr(base, "windows", None)
     if windows is None:
         return None
-    ids: dict[tuple[str, int], int] = {}
-    frame = [ids.setdefault((w.scene, int(w.time_index)), len(ids)) for w in windows]
+    keys = [(w.scene, int(w.time_index)) for w in windows]
+    return keys if indices is None else [keys[i] for i in indices]
+
+
+def frame_groups(dataset: Dataset[Any]) -> list[int] | None:
+    """The sensor-frame id of every index of a ``WindowDataset`` (or a ``Subset`` of one), else None."""
+    subset = dataset if isinstance(dataset, Subset) else None
+    keys = frame_keys(dataset if subset is None else subset.dataset)  # ids over the whole dataset
+    indices = None if subset is None else list(subset.indices)
+    if keys is None:
+        return None
+    ids: dict[FrameKey, int] = {}
+    frame = [ids.setdefault(key, len(ids)) for key in keys]
     return frame if indices is None else [frame[i] for i in indices]
+
+
+def first_window_of_each_frame(dataset: Dataset[Any]) -> dict[FrameKey, int] | None:
+    """The first index of every sensor frame, in index order (see :func:`frame_keys`), else None."""
+    keys = frame_keys(dataset)
+    if keys is None:
+        return None
+    first: dict[FrameKey, int] = {}
+    for index, key in enumerate(keys):
+        first.setdefault(key, index)
+    return first
 
 
 class ResumableDataLoader(DataLoader[Any]):
@@ -309,7 +331,6 @@ def window_dataset(
     source: Source,
     split: str,
     sensors: bool | None = None,
-    memoize: bool | None = None,
 ) -> WindowDataset:
     """The :class:`WindowDataset` of ``split`` as ``cfg.data`` configures it.
 
@@ -320,7 +341,6 @@ def window_dataset(
         sensors: Attach sensor inputs; None: when the model uses the BEV (the trajectory-only
             variant skips them). The windows are the same either way: those without the inputs
             the model reads are selected out (:func:`model_inputs`).
-        memoize: Keep built samples; None: as ``data.memoize_samples`` says.
     """
     data = cfg.data
     return WindowDataset(
@@ -331,7 +351,7 @@ def window_dataset(
         cache_size=data.cache_size,
         progress=cfg.train.progress_bar,
         require=model_inputs(cfg),
-        memoize=data.memoize_samples if memoize is None else memoize,
+        memoize=data.memoize_samples,
         vector_map=cfg.vector_map,
     )
 

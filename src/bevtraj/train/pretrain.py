@@ -32,6 +32,7 @@ from bevtraj.model.sensor_encoder import SensorEncoder, SensorEncoderConfig, bui
 from bevtraj.model.sensor_encoder.config import sensor_encoder_preset
 from bevtraj.model.sensor_encoder.seg_head import BEVSegHead, labels_to_grid
 from bevtraj.train.checkpoint import atomic_write_bytes
+from bevtraj.train.datamodule import first_window_of_each_frame
 from bevtraj.train.lightning_quiet import quiet_lightning
 from bevtraj.train.segmentation_module import EpochHook, SegmentationModule, bev_labels
 
@@ -273,17 +274,8 @@ def init_encoder_from_pretrain(encoder: nn.Module, path: str | Path, expected: S
 
 def unique_frames(dataset: Dataset[Any]) -> Dataset[Any]:
     """One window per (scene, time) of a ``WindowDataset``: windows of other targets share the sensors."""
-    windows = getattr(dataset, "windows", None)
-    if windows is None:
-        return dataset
-    seen: set[tuple[str, int]] = set()
-    keep: list[int] = []
-    for i, w in enumerate(windows):
-        key = (w.scene, int(w.time_index))
-        if key not in seen:
-            seen.add(key)
-            keep.append(i)
-    return Subset(dataset, keep)
+    first = first_window_of_each_frame(dataset)
+    return dataset if first is None else Subset(dataset, list(first.values()))
 
 
 def frame_loader(
