@@ -1,14 +1,14 @@
 """Accuracy benchmark: the demo's comparison on a larger world, by steps (under 60 min, 2 CPU cores).
 
-Generates a larger embedded world (300 train / 60 val scenes), pre-trains the sensor encoder for one
-epoch of its frames, trains the plain MLP (6,000 steps of 32), the HD-map baseline (map within
-+-50 m of the ego, 3,000 steps of 32), the trajectory-only BEVTraj and
-BEVTraj (LiDAR + cameras, the pre-trained encoder kept fixed) for 3,000 steps of 16 each, with the
-demo's recipe, and BEVTraj on the ground-truth label raster as its BEV (the upper bound of what a
-perfect segmentation would give), then scores them beside constant velocity and CTRV on the held-out
-val split. Every budget is a number of optimizer steps, so a seed gives the same table on the same
-kind of CPU. Writes results.md / results.json / learning curves under ``--out`` and prints the
-measured ratios against the targets:
+Generates a larger embedded world (300 train / 60 val scenes), pre-trains the sensor encoder as the
+demo does (two epochs of its frames, one frame a step, plain BCE), trains the plain MLP (6,000 steps
+of 32), the HD-map baseline (map within +-50 m of the ego, 3,000 steps of 32), the trajectory-only
+BEVTraj and BEVTraj (LiDAR + cameras, the pre-trained encoder kept fixed) for 3,000 steps of 16
+each, with the demo's recipe, and BEVTraj on the ground-truth label raster as its BEV (the upper
+bound of what a perfect segmentation would give), then scores them beside constant velocity and
+CTRV on the held-out val split. Every budget is a number of optimizer steps, so a seed gives the
+same table on the same kind of CPU. Writes results.md / results.json / learning curves under
+``--out`` and prints the measured ratios against the targets:
 
 * BEVTraj minFDE10 <= 0.25x constant velocity and <= 0.75x trajectory-only,
 * BEVTraj minFDE1 <= 0.65x constant velocity.
@@ -21,7 +21,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from bevtraj.commands.demo import PretrainPlan, run_comparison
+from bevtraj.commands.demo import DEFAULT_PRETRAIN, run_comparison
 
 WORLD: tuple[str, ...] = (
     "data.options.num_scenes.train=300",
@@ -67,7 +67,7 @@ def main() -> int:
         "demo",
         [*WORLD, *args.overrides],
         plots=8,
-        pretrain=PretrainPlan(epochs=1),
+        pretrain=DEFAULT_PRETRAIN,
         upper_bound=True,
         bevtraj_overrides=BEVTRAJ,
         mlp_overrides=MLP,

@@ -24,7 +24,7 @@ import sys
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Final
 
@@ -35,8 +35,9 @@ from bevtraj.train.sensor_stage import (
     pretrain_sensor_encoder,
 )
 
-DEFAULT_PRETRAIN: Final = PretrainPlan(epochs=2)
-"""Two epochs: the BEV they give was worth more to BEVTraj than one or three (docs/training.md)."""
+DEFAULT_PRETRAIN: Final = PretrainPlan(epochs=2, batch_size=1, loss="bce")
+"""Two epochs of single frames with plain BCE: the BEV worth the most to BEVTraj per second of
+pre-training among the plans measured (docs/training.md, "The pre-training recipe")."""
 WALL_BUDGET_S: Final = 15 * 60
 """The time the demo is sized for on two idle CPU cores; only warned about (budgets are steps)."""
 PAPER_COLUMNS: tuple[str, ...] = ("minADE5", "minADE10", "minFDE1", "minFDE10", "MissRate")
@@ -95,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
             not args.no_progress,
             mlp_config=args.mlp_config,
             hdmap_config=None if args.hdmap_config == "none" else args.hdmap_config,
-            pretrain=PretrainPlan(epochs=args.pretrain_epochs),
+            pretrain=replace(DEFAULT_PRETRAIN, epochs=args.pretrain_epochs),
         )
         return 0
     except (ConfigError, CheckpointError, DataError) as err:

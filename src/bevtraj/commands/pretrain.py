@@ -13,6 +13,7 @@ from omegaconf.errors import OmegaConfBaseException
 from bevtraj.checks import check_output_file, device, int_at_least, positive_float
 from bevtraj.data.sources.base import source_names
 from bevtraj.errors import InputError
+from bevtraj.model.sensor_encoder.seg_head import SEG_LOSSES
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -45,7 +46,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--max-frames", type=int_at_least(1), default=None, help="cap the sensor frames per split"
     )
     parser.add_argument("--num-workers", type=int_at_least(0), default=0)
-    parser.add_argument("--loss", default="focal", choices=("focal", "bce"))
+    parser.add_argument("--loss", default="focal", choices=SEG_LOSSES)
     parser.add_argument("--seed", type=int_at_least(0), default=0)
     parser.add_argument("--device", type=device, default="cpu", help="torch device (cpu, cuda, cuda:1 ...)")
     parser.add_argument(

@@ -3,10 +3,9 @@
 # The demo trains this twice, BEVTraj (LiDAR + cameras; the sensor encoder pre-trained on map
 # segmentation and kept fixed) and the trajectory-only variant (model.use_bev=false), with the same
 # recipe, plus the plain MLP of mlp.yaml and the HD-map baseline of hdmap.yaml (the runs without
-# sensors train in a second process beside the sensor lane, one thread each): 14.5, 16.7 and 16.6 minutes
-# in three runs on two idle CPU cores, at or over the 15 it is sized for. 2,000 steps: with the
-# speed-relative goal offsets of `tiny` they buy what 1,000 did not (docs/training.md, "The demo at
-# 2,000 steps").
+# sensors train in a second process beside the sensor lane, one thread each). 1,700 steps: sized to
+# the 15 minutes on two idle CPU cores; with the demo's pre-training plan they keep BEVTraj ahead of
+# the MLP on both seeds measured (docs/training.md, "The pre-training recipe").
 extends: tiny
 data:
   root: demo_out/world
@@ -23,11 +22,11 @@ optim:
   lr: 1.0e-3
   final_lr: 5.0e-5
   warmup_steps: 30
-  schedule_steps: 2000
+  schedule_steps: 1700
 train:
   max_epochs: -1
-  max_steps: 2000
-  val_every_n_steps: 250
+  max_steps: 1700
+  val_every_n_steps: 170    # ten points on the learning curve, the last at the last step
   num_sanity_val_steps: 0
   log_every_n_steps: 10
   out_dir: demo_out/runs

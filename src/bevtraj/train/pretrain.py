@@ -6,7 +6,8 @@ gradient clipping, and per-class IoU on a validation set after every epoch. The 
 dict (loadable with ``torch.load(weights_only=True)``):
 
   ``format``: ``"bevtraj-sensor-pretrain-v1"``; ``encoder_config``: the SensorEncoderConfig as a dict;
-  ``sensor_encoder`` / ``seg_head``: state dicts; ``epoch``; ``history``: per-epoch loss and IoU.
+  ``sensor_encoder`` / ``seg_head``: state dicts; ``head_channels``; ``recipe``: the other
+  PretrainConfig fields (loss, learning rates, seed, ...); ``epoch``; ``history``: per-epoch loss and IoU.
 
 :func:`load_pretrained_encoder` rebuilds the encoder from it (the main training loads those weights).
 """
@@ -15,7 +16,7 @@ from __future__ import annotations
 
 import io
 from collections.abc import Iterable, Iterator, Sized
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -195,6 +196,7 @@ def save_checkpoint(
         "sensor_encoder": model.encoder.state_dict(),
         "seg_head": model.head.state_dict(),
         "head_channels": cfg.head_channels,
+        "recipe": {f.name: getattr(cfg, f.name) for f in fields(cfg) if f.name != "encoder"},
         "epoch": epoch,
         "history": history,
     }

@@ -1,8 +1,9 @@
 """The first training stage shared by the demo and the tables: pre-train the sensor encoder, then
 train BEVTraj on top of it with the encoder kept fixed (its BEV cached per frame).
 
-The demo's recipe: one epoch of map segmentation on the train split's frames
-(:func:`bevtraj.train.pretrain.pretrain`), saved as ``<out>/pretrain/sensor_pretrain.ckpt``, then
+The recipe: map segmentation on the train split's frames (:func:`bevtraj.train.pretrain.pretrain`;
+the demo's plan is ``bevtraj.commands.demo.DEFAULT_PRETRAIN``), saved as
+``<out>/pretrain/sensor_pretrain.ckpt``, then
 ``train.sensor_init=<that file> train.freeze_sensor=true`` for every model that reads sensors.
 """
 
@@ -12,20 +13,32 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
 
+from bevtraj.model.sensor_encoder.seg_head import SEG_LOSSES
+
 PRETRAIN_FILE: Final = "sensor_pretrain.ckpt"
 
 
 @dataclass(frozen=True)
 class PretrainPlan:
-    """Sensor-encoder pre-training (map segmentation on the train split's frames)."""
+    """Sensor-encoder pre-training (map segmentation on the train split's frames).
+
+    Attributes:
+        epochs: Passes over the train frames.
+        batch_size: Frames per step.
+        lr: Peak learning rate (AdamW, warm-up then cosine).
+        loss: ``"focal"`` (BEVFusion's) or ``"bce"`` (per-class sigmoid cross-entropy).
+    """
 
     epochs: int = 1
     batch_size: int = 4
     lr: float = 2e-3
+    loss: str = "focal"
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1 or not self.lr > 0:
             raise ValueError(f"PretrainPlan: epochs and batch_size must be >= 1 and lr > 0, got {self}")
+        if self.loss not in SEG_LOSSES:
+            raise ValueError(f"PretrainPlan: loss must be one of {SEG_LOSSES}, got {self.loss!r}")
 
 
 def pretrain_checkpoint(out: Path) -> Path:
@@ -68,8 +81,11 @@ def pretrain_sensor_encoder(cfg: Any, path: Path, plan: PretrainPlan, progress: 
         )
         for split in (data.train_split, data.val_split)
     ]
-    pre = PretrainConfig(encoder=cfg.sensor, epochs=plan.epochs, lr=plan.lr, seed=cfg.train.seed)
-    print(f"\n== pre-training the sensor encoder ({plan.epochs} epochs of {plan.batch_size}) ==", flush=True)
+    pre = PretrainConfig(
+        encoder=cfg.sensor, epochs=plan.epochs, lr=plan.lr, loss=plan.loss, seed=cfg.train.seed
+    )
+    what = f"{plan.epochs} epochs of {plan.batch_size}, {plan.loss} loss"
+    print(f"\n== pre-training the sensor encoder ({what}) ==", flush=True)
     result = pretrain(pre, loaders[0], loaders[1], out=path, progress=progress)
     last = result.history[-1]
     return {k[len("val_") :]: float(v) for k, v in last.items() if k.startswith("val_")}

@@ -15,6 +15,8 @@ from bevtraj.model.sensor_encoder.neck import conv_bn_relu
 
 NUM_CLASSES = len(BEVClass)
 CLASS_NAMES: tuple[str, ...] = tuple(c.name.lower() for c in BEVClass)
+SEG_LOSSES: tuple[str, ...] = ("focal", "bce")
+"""The head's losses: sigmoid focal loss (gamma 2, as BEVFusion's map head) and plain BCE."""
 
 
 class BEVSegHead(nn.Module):
@@ -34,8 +36,8 @@ class BEVSegHead(nn.Module):
         self, in_channels: int, hidden_channels: int = 64, num_classes: int = NUM_CLASSES, loss: str = "focal"
     ) -> None:
         super().__init__()
-        if loss not in ("focal", "bce"):
-            raise ValueError(f"BEVSegHead loss must be 'focal' or 'bce', got {loss!r}")
+        if loss not in SEG_LOSSES:
+            raise ValueError(f"BEVSegHead loss must be one of {SEG_LOSSES}, got {loss!r}")
         self.loss_type = loss
         self.num_classes = num_classes
         self.body = nn.Sequential(
