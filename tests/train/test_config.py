@@ -90,6 +90,20 @@ def test_bad_yaml_file(tmp_path: Path) -> None:
         load_config("no_such_config")
 
 
+def test_a_folder_named_like_a_packaged_config_does_not_shadow_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "demo").mkdir()  # e.g. the output of `bevtraj demo --out demo`
+    (tmp_path / "mlp").mkdir()  # mlp extends demo: the parent is looked up the same way
+    assert load_config("mlp").data.root == load_config("demo").data.root == "demo_out/world"
+    (tmp_path / "mine").write_text("extends: tiny\ntrain:\n  max_epochs: 4\n")  # a file needs no suffix
+    assert load_config("mine").train.max_epochs == 4
+    (tmp_path / "folder").mkdir()
+    with pytest.raises(FileNotFoundError, match="tiny"):  # neither a file nor a packaged name
+        load_config("folder")
+
+
 def test_extends_relative_file(tmp_path: Path) -> None:
     (tmp_path / "base.yaml").write_text("extends: tiny\ntrain:\n  max_epochs: 4\n")
     (tmp_path / "child.yaml").write_text("extends: base.yaml\ndata:\n  batch_size: 3\n")

@@ -215,7 +215,8 @@ def config_path(name_or_path: str | Path) -> Path:
         FileNotFoundError: Naming the packaged configs when neither exists.
     """
     path = Path(name_or_path)
-    if path.suffix in (".yaml", ".yml") or path.exists():
+    # A folder named like a packaged config (a demo's ``--out demo``) must not shadow it.
+    if path.suffix in (".yaml", ".yml") or path.is_file():
         if not path.is_file():
             raise FileNotFoundError(f"config file {path} not found")
         return path
