@@ -106,6 +106,7 @@ COMMAND_LINE = [
     case("pretrain-lr-0", f"{PRETRAIN} --lr 0", "--lr", "> 0, got 0", early=True),
     case("pretrain-lr-nan", f"{PRETRAIN} --lr nan", "--lr", "got nan", early=True),
     case("pretrain-max-frames-0", f"{PRETRAIN} --max-frames 0", "--max-frames", "got 0", early=True),
+    case("pretrain-cache-size-0", f"{PRETRAIN} --cache-size 0", "--cache-size", "got 0", early=True),
     case("pretrain-num-workers-negative", f"{PRETRAIN} --num-workers -1", "--num-workers", early=True),
     case(
         "pretrain-device-cuda", f"{PRETRAIN} --device cuda", "--device", "CUDA is not available", early=True

@@ -46,6 +46,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--max-frames", type=int_at_least(1), default=None, help="cap the sensor frames per split"
     )
     parser.add_argument("--num-workers", type=int_at_least(0), default=0)
+    parser.add_argument(
+        "--cache-size",
+        type=int_at_least(1),
+        default=8,
+        help="scenes kept decoded in memory (default 8); one at least the split's scene count decodes "
+        "each scene once per run instead of once per visit of a shuffled epoch",
+    )
     parser.add_argument("--loss", default="focal", choices=SEG_LOSSES)
     parser.add_argument("--seed", type=int_at_least(0), default=0)
     parser.add_argument("--device", type=device, default="cpu", help="torch device (cpu, cuda, cuda:1 ...)")
@@ -101,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
             args.seed,
             source_options,
             encoder_cfg.mode,
+            cache_size=args.cache_size,
         )
         for split, shuffle in ((args.train_split, True), (args.val_split, False))
     )
