@@ -21,7 +21,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from bevtraj.commands.demo import DEFAULT_PRETRAIN, run_comparison
+from bevtraj.commands.demo import run_comparison
+from bevtraj.train.sensor_stage import DEFAULT_PRETRAIN
 
 WORLD: tuple[str, ...] = (
     "data.options.num_scenes.train=300",

@@ -41,3 +41,12 @@ def test_plan_loss_and_learning_rate_reach_the_checkpoint(tmp_path: Path) -> Non
     got = (recipe["loss"], recipe["lr"], recipe["epochs"], recipe["seed"])
     assert got == ("bce", 3e-3, 1, cfg.train.seed)
     assert 0.0 <= metrics["mean_iou"] <= 1.0
+
+
+def test_plan_describes_itself_in_words() -> None:
+    assert PretrainPlan(epochs=2, batch_size=1, loss="bce").describe() == (
+        "2 epochs of map segmentation (1 frame a step, bce loss)"
+    )
+    assert PretrainPlan(epochs=1, batch_size=4).describe() == (
+        "1 epoch of map segmentation (4 frames a step, focal loss)"
+    )

@@ -29,15 +29,13 @@ from pathlib import Path
 from typing import Any, Final
 
 from bevtraj.train.sensor_stage import (
+    DEFAULT_PRETRAIN,
     PretrainPlan,
     frozen_sensor_overrides,
     pretrain_checkpoint,
     pretrain_sensor_encoder,
 )
 
-DEFAULT_PRETRAIN: Final = PretrainPlan(epochs=2, batch_size=1, loss="bce")
-"""Two epochs of single frames with plain BCE: the BEV worth the most to BEVTraj per second of
-pre-training among the plans measured (docs/training.md, "The pre-training recipe")."""
 WALL_BUDGET_S: Final = 15 * 60
 """The time the demo is sized for on two idle CPU cores; only warned about (budgets are steps)."""
 PAPER_COLUMNS: tuple[str, ...] = ("minADE5", "minADE10", "minFDE1", "minFDE10", "MissRate")

@@ -28,7 +28,7 @@ from typing import Any
 from bevtraj.tables.budgets import Budget
 from bevtraj.tables.specs import OCCUPANCY, SCENE, TABLES, VARIANTS, WINDOW, Results, render, required
 from bevtraj.train.sensor_stage import (
-    PretrainPlan,
+    DEFAULT_PRETRAIN,
     frozen_sensor_overrides,
     pretrain_checkpoint,
     pretrain_sensor_encoder,
@@ -107,7 +107,7 @@ def generate_tables(
         clock = time.monotonic()
         checkpoint = pretrain_checkpoint(run_root)
         if not checkpoint.is_file():
-            pretrain_sensor_encoder(configs[sensor_models[0]], checkpoint, PretrainPlan(), progress)
+            pretrain_sensor_encoder(configs[sensor_models[0]], checkpoint, DEFAULT_PRETRAIN, progress)
         timings["sensor_pretrain"] = round(time.monotonic() - clock, 1)
 
     results = Results()
@@ -140,7 +140,7 @@ def generate_tables(
         header += [
             "",
             f"The BEVTraj variants that read sensors ({', '.join(sensor_models)}) train on top of one "
-            f"sensor encoder pre-trained for {PretrainPlan().epochs} epoch of map segmentation on the "
+            f"sensor encoder pre-trained for {DEFAULT_PRETRAIN.describe()} on the "
             "train frames and kept fixed (train.freeze_sensor=true), as `bevtraj demo` does.",
         ]
     (out / "tables.md").write_text("\n\n".join(["\n".join(header), *rendered.values()]) + "\n")

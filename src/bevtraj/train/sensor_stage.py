@@ -2,7 +2,7 @@
 train BEVTraj on top of it with the encoder kept fixed (its BEV cached per frame).
 
 The recipe: map segmentation on the train split's frames (:func:`bevtraj.train.pretrain.pretrain`;
-the demo's plan is ``bevtraj.commands.demo.DEFAULT_PRETRAIN``), saved as
+the demo's and the tables' plan is :data:`DEFAULT_PRETRAIN`), saved as
 ``<out>/pretrain/sensor_pretrain.ckpt``, then
 ``train.sensor_init=<that file> train.freeze_sensor=true`` for every model that reads sensors.
 """
@@ -39,6 +39,18 @@ class PretrainPlan:
             raise ValueError(f"PretrainPlan: epochs and batch_size must be >= 1 and lr > 0, got {self}")
         if self.loss not in SEG_LOSSES:
             raise ValueError(f"PretrainPlan: loss must be one of {SEG_LOSSES}, got {self.loss!r}")
+
+    def describe(self) -> str:
+        """E.g. ``"2 epochs of map segmentation (1 frame a step, bce loss)"``."""
+        epochs = f"{self.epochs} epoch{'s' if self.epochs > 1 else ''}"
+        frames = f"{self.batch_size} frame{'s' if self.batch_size > 1 else ''} a step"
+        return f"{epochs} of map segmentation ({frames}, {self.loss} loss)"
+
+
+DEFAULT_PRETRAIN: Final = PretrainPlan(epochs=2, batch_size=1, loss="bce")
+"""The demo's and the tables' plan: two epochs of single frames with plain BCE, the BEV worth the
+most to BEVTraj per second of pre-training among the plans measured (docs/training.md, "The
+pre-training recipe")."""
 
 
 def pretrain_checkpoint(out: Path) -> Path:
