@@ -19,6 +19,7 @@ same table on the same kind of CPU. Writes results.md / results.json / learning 
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 
 from bevtraj.commands.demo import run_comparison
@@ -61,14 +62,23 @@ def main() -> int:
     formatter = argparse.RawDescriptionHelpFormatter
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=formatter)
     parser.add_argument("--out", type=Path, default=Path("bench_out/accuracy"))
+    parser.add_argument(
+        "--pretrain-epochs",
+        type=int,
+        default=DEFAULT_PRETRAIN.epochs,
+        metavar="N",
+        help=f"sensor pre-training epochs (default {DEFAULT_PRETRAIN.epochs}, the demo's)",
+    )
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="extra overrides (every model)")
     args = parser.parse_args()
+    if args.pretrain_epochs < 1:
+        parser.error(f"--pretrain-epochs must be >= 1, got {args.pretrain_epochs}")
     payload = run_comparison(
         args.out,
         "demo",
         [*WORLD, *args.overrides],
         plots=8,
-        pretrain=DEFAULT_PRETRAIN,
+        pretrain=replace(DEFAULT_PRETRAIN, epochs=args.pretrain_epochs),
         upper_bound=True,
         bevtraj_overrides=BEVTRAJ,
         mlp_overrides=MLP,
