@@ -22,6 +22,7 @@ import argparse
 from dataclasses import replace
 from pathlib import Path
 
+from bevtraj.checks import int_at_least
 from bevtraj.commands.demo import run_comparison
 from bevtraj.train.sensor_stage import DEFAULT_PRETRAIN
 
@@ -64,15 +65,13 @@ def main() -> int:
     parser.add_argument("--out", type=Path, default=Path("bench_out/accuracy"))
     parser.add_argument(
         "--pretrain-epochs",
-        type=int,
+        type=int_at_least(1),
         default=DEFAULT_PRETRAIN.epochs,
         metavar="N",
         help=f"sensor pre-training epochs (default {DEFAULT_PRETRAIN.epochs}, the demo's)",
     )
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="extra overrides (every model)")
     args = parser.parse_args()
-    if args.pretrain_epochs < 1:
-        parser.error(f"--pretrain-epochs must be >= 1, got {args.pretrain_epochs}")
     payload = run_comparison(
         args.out,
         "demo",

@@ -96,8 +96,7 @@ def pretrain_sensor_encoder(cfg: Any, path: Path, plan: PretrainPlan, progress: 
     pre = PretrainConfig(
         encoder=cfg.sensor, epochs=plan.epochs, lr=plan.lr, loss=plan.loss, seed=cfg.train.seed
     )
-    what = f"{plan.epochs} epochs of {plan.batch_size}, {plan.loss} loss"
-    print(f"\n== pre-training the sensor encoder ({what}) ==", flush=True)
+    print(f"\n== pre-training the sensor encoder: {plan.describe()} ==", flush=True)
     result = pretrain(pre, loaders[0], loaders[1], out=path, progress=progress)
     last = result.history[-1]
     return {k[len("val_") :]: float(v) for k, v in last.items() if k.startswith("val_")}
