@@ -398,6 +398,14 @@ CONFIGS = [
         "without bev_labels",
     ),
     case("demo-unknown-config", "demo --config nosuchconfig --out {out}/demo", "'nosuchconfig'", early=True),
+    case(
+        "demo-pretrain-epochs-0",
+        "demo --pretrain-epochs 0 --out {out}/demo",
+        "--pretrain-epochs",
+        "got 0",
+        early=True,
+    ),
+    case("demo-plots-negative", "demo --plots -1 --out {out}/demo", "--plots", "got -1", early=True),
 ]
 
 CATALOGUE = [*COMMAND_LINE, *OUTPUT_PATHS, *SOURCE_OPTIONS, *DATA, *CHECKPOINTS, *CONFIGS]

@@ -28,6 +28,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Final
 
+from bevtraj.checks import int_at_least
 from bevtraj.train.sensor_stage import (
     DEFAULT_PRETRAIN,
     PretrainPlan,
@@ -65,13 +66,15 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser.add_argument(
         "overrides", nargs="*", metavar="key=value", help="overrides of the training configs (every model)"
     )
-    parser.add_argument("--plots", type=int, default=6, metavar="N", help="prediction PNGs to write")
+    parser.add_argument(
+        "--plots", type=int_at_least(0), default=6, metavar="N", help="prediction PNGs to write"
+    )
     parser.add_argument(
         "--pretrain-epochs",
-        type=int,
+        type=int_at_least(1),
         default=DEFAULT_PRETRAIN.epochs,
         metavar="N",
-        help="sensor pre-training epochs",
+        help=f"sensor pre-training epochs (default {DEFAULT_PRETRAIN.epochs})",
     )
     parser.add_argument("--no-progress", action="store_true", help="hide progress bars")
     parser.set_defaults(func=run)
@@ -84,8 +87,6 @@ def run(args: argparse.Namespace) -> int:
     from bevtraj.train.config import ConfigError
 
     try:
-        if args.pretrain_epochs < 1:
-            raise ConfigError(f"--pretrain-epochs must be >= 1, got {args.pretrain_epochs}")
         run_comparison(
             args.out,
             args.config,
