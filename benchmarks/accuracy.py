@@ -19,12 +19,9 @@ same table on the same kind of CPU. Writes results.md / results.json / learning 
 from __future__ import annotations
 
 import argparse
-from dataclasses import replace
 from pathlib import Path
 
-from bevtraj.checks import int_at_least
-from bevtraj.commands.demo import run_comparison
-from bevtraj.train.sensor_stage import DEFAULT_PRETRAIN
+from bevtraj.commands.demo import add_pretrain_epochs_argument, pretrain_plan, run_comparison
 
 WORLD: tuple[str, ...] = (
     "data.options.num_scenes.train=300",
@@ -63,13 +60,7 @@ def main() -> int:
     formatter = argparse.RawDescriptionHelpFormatter
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=formatter)
     parser.add_argument("--out", type=Path, default=Path("bench_out/accuracy"))
-    parser.add_argument(
-        "--pretrain-epochs",
-        type=int_at_least(1),
-        default=DEFAULT_PRETRAIN.epochs,
-        metavar="N",
-        help=f"sensor pre-training epochs (default {DEFAULT_PRETRAIN.epochs}, the demo's)",
-    )
+    add_pretrain_epochs_argument(parser)
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="extra overrides (every model)")
     args = parser.parse_args()
     payload = run_comparison(
@@ -77,7 +68,7 @@ def main() -> int:
         "demo",
         [*WORLD, *args.overrides],
         plots=8,
-        pretrain=replace(DEFAULT_PRETRAIN, epochs=args.pretrain_epochs),
+        pretrain=pretrain_plan(args),
         upper_bound=True,
         bevtraj_overrides=BEVTRAJ,
         mlp_overrides=MLP,

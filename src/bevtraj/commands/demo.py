@@ -69,16 +69,26 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser.add_argument(
         "--plots", type=int_at_least(0), default=6, metavar="N", help="prediction PNGs to write"
     )
+    add_pretrain_epochs_argument(parser)
+    parser.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    parser.set_defaults(func=run)
+    return parser
+
+
+def add_pretrain_epochs_argument(parser: argparse.ArgumentParser) -> None:
+    """``--pretrain-epochs N`` (>= 1; default the demo's plan), read by :func:`pretrain_plan`."""
     parser.add_argument(
         "--pretrain-epochs",
         type=int_at_least(1),
         default=DEFAULT_PRETRAIN.epochs,
         metavar="N",
-        help=f"sensor pre-training epochs (default {DEFAULT_PRETRAIN.epochs})",
+        help=f"sensor pre-training epochs (default {DEFAULT_PRETRAIN.epochs}, the demo's)",
     )
-    parser.add_argument("--no-progress", action="store_true", help="hide progress bars")
-    parser.set_defaults(func=run)
-    return parser
+
+
+def pretrain_plan(args: argparse.Namespace) -> PretrainPlan:
+    """The demo's pre-training plan with ``--pretrain-epochs`` applied."""
+    return replace(DEFAULT_PRETRAIN, epochs=args.pretrain_epochs)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -95,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
             not args.no_progress,
             mlp_config=args.mlp_config,
             hdmap_config=None if args.hdmap_config == "none" else args.hdmap_config,
-            pretrain=replace(DEFAULT_PRETRAIN, epochs=args.pretrain_epochs),
+            pretrain=pretrain_plan(args),
         )
         return 0
     except (ConfigError, CheckpointError, DataError) as err:
