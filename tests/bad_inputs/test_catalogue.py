@@ -13,6 +13,7 @@ Command lines are templates formatted with the inputs of conftest.py (``{sn}``, 
 
 from __future__ import annotations
 
+import importlib
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -433,6 +434,10 @@ def _forbid_work(monkeypatch: pytest.MonkeyPatch) -> None:
         "bevtraj.sim.world": ("build_world",),
         "bevtraj.data.sources.sim.scene": ("build_world",),
     }
+    # Import them all first: a module first imported while another is patched would bind the stub
+    # by its `from ... import`, and monkeypatch would later "restore" the stub.
+    for module in targets:
+        importlib.import_module(module)
     for module, names in targets.items():
         for name in names:
             monkeypatch.setattr(f"{module}.{name}", refuse)
