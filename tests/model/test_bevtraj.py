@@ -368,12 +368,17 @@ def test_overfitting_makes_the_most_probable_mode_the_best_mode(loss: str) -> No
     model = BEVTraj(cfg)
     batch = make_batch(b=8, n=4, seed=5)
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    # Annealed to zero so the model settles: at a constant rate the agreement swung from step to
+    # step (8, 5, 7 of 8 at steps 100, 200, 300 on one AMD EPYC), and which step fell in a dip
+    # depended on the CPU's float rounding.
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=200)
     for _ in range(200):
         opt.zero_grad()
         pred = model(batch)
         model.loss(pred, batch)["total"].backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)
         opt.step()
+        schedule.step()
     pred = model.predict(batch)
     best = best_mode(pred.trajs, batch.agents_future[:, 0, :, :2], batch.agents_future_valid[:, 0])
     agree = (pred.probs.argmax(-1) == best).sum().item()
