@@ -371,8 +371,9 @@ def test_overfitting_makes_the_most_probable_mode_the_best_mode(loss: str) -> No
     # Annealed to zero so the model settles: at a constant rate the agreement swung from step to
     # step (8, 5, 7 of 8 at steps 100, 200, 300 on one AMD EPYC), and which step fell in a dip
     # depended on the CPU's float rounding.
-    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=200)
-    for _ in range(200):
+    steps = 200
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=steps)
+    for _ in range(steps):
         opt.zero_grad()
         pred = model(batch)
         model.loss(pred, batch)["total"].backward()
